@@ -1,0 +1,90 @@
+"""The hybrid action space and its decoding, which guarantees constraints (1)-(3) by construction.
+
+An action is a dict:
+  move:     [Z, 2] float in [-1, 1]: displacement / (v_m t_f) per axis (the diagonal can exceed
+            the speed limit: that is clipped and penalised by r_v, as in the paper)
+  mode:     [Z] int in {0, 1}: 1 = jamming (psi_z)
+  next_hop: [Z] int in 0 .. Z-1: 0 = the BS, k >= 1 = the k-th other UAV (UAVs other than z,
+            in index order), i.e. a node of F \\ {z}
+  assoc:    [Q] int in 0 .. Z: 0 = idle, k >= 1 = UAV k-1
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxdt import spaces
+from jaxdt.config import EnvParams, ScenarioConfig
+
+MODE_SWITCHING, FIXED_JAMMING, NO_JAMMING = 0, 1, 2
+
+
+@struct.dataclass
+class Decoded:
+    """A decoded slot action. jam [Z] psi; x [Q, Z] associations; phi [Z, F] next hops (col 0 = BS)."""
+
+    step: jax.Array  # [Z, 2] displacement requested (m)
+    jam: jax.Array  # [Z] float 0/1
+    x: jax.Array  # [Q, Z] float 0/1
+    phi: jax.Array  # [Z, F] float 0/1
+
+
+def action_space(cfg: ScenarioConfig) -> spaces.Dict:
+    z, q = cfg.num_uavs, cfg.num_gus
+    return spaces.Dict(
+        {
+            "move": spaces.Box(-1.0, 1.0, (z, 2)),
+            "mode": spaces.MultiDiscrete([2] * z),
+            "next_hop": spaces.MultiDiscrete([z] * z),  # |F \ {z}| = Z
+            "assoc": spaces.MultiDiscrete([z + 1] * q),
+        }
+    )
+
+
+def other_uav_table(num_uavs: int) -> jax.Array:
+    """[Z, Z] F-index of the node that next_hop k selects for UAV z (k = 0 -> BS = 0)."""
+    z = jnp.arange(num_uavs)
+    k = jnp.arange(num_uavs)
+    # k-th other UAV (1-based k) skips z itself: UAV index k-1 if k-1 < z else k.
+    uav = jnp.where(k[None, :] - 1 < z[:, None], k[None, :] - 1, k[None, :])
+    return jnp.where(k[None, :] == 0, 0, uav + 1)
+
+
+def jamming_modes(mode: jax.Array, params: EnvParams) -> jax.Array:
+    """psi under the scheme: free (mode-switching), one fixed jammer, or none. -> [Z] float."""
+    z = jnp.arange(mode.shape[0])
+    fixed = (z == params.fixed_jammer).astype(jnp.float32)
+    free = (mode > 0).astype(jnp.float32)
+    return jnp.where(
+        params.jam_scheme == NO_JAMMING,
+        jnp.zeros_like(free),
+        jnp.where(params.jam_scheme == FIXED_JAMMING, fixed, free),
+    )
+
+
+def decode(action: dict, params: EnvParams) -> Decoded:
+    """Map any action of the space to one that satisfies (1)-(3).
+
+    - a jamming UAV collects nothing, forwards nothing and receives no relayed data (3);
+    - each GU has at most one UAV (1), by the categorical encoding;
+    - each UAV has at most one next hop (1); a next hop that is jamming is replaced by the BS,
+      which is always a valid receiver [I-11].
+    """
+    move = jnp.clip(action["move"], -1.0, 1.0)
+    z_count = move.shape[0]
+    jam = jamming_modes(action["mode"], params)
+    serving = 1.0 - jam
+    # associations (1), (3)
+    assoc = jnp.clip(action["assoc"], 0, z_count)
+    x = (assoc[:, None] == jnp.arange(1, z_count + 1)[None, :]).astype(jnp.float32) * serving[None, :]
+    # next hops (1), (3)
+    table = other_uav_table(z_count)
+    hop = jnp.clip(action["next_hop"], 0, z_count - 1)
+    target = jnp.take_along_axis(table, hop[:, None], axis=1)[:, 0]  # [Z] F-index
+    target_jams = jnp.where(target > 0, jam[jnp.maximum(target - 1, 0)], 0.0)
+    target = jnp.where(target_jams > 0, 0, target)
+    phi = (target[:, None] == jnp.arange(z_count + 1)[None, :]).astype(jnp.float32) * serving[:, None]
+    step = move * (params.v_max * params.t_fly)
+    return Decoded(step=step, jam=jam, x=x, phi=phi)

@@ -1,0 +1,164 @@
+"""The EA-UAV (the Stackelberg follower): best response (17), scripted policies, a learned policy.
+
+Every follower moves after the LE-UAVs have committed their slot action and respects the speed
+limit (2b); the best response also keeps d_m from every LE-UAV (2a) whenever some reachable
+candidate allows it.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxdt import physics
+from jaxdt.config import EnvParams, ScenarioConfig
+from jaxdt.envs import network
+from jaxdt.envs.actions import Decoded
+from jaxdt.envs.world import World
+
+
+def polar_offsets(rings: int, angles: int) -> jax.Array:
+    """Stay + ``rings`` x ``angles`` points on rings of radius i/rings (unit disk). -> [1 + R*A, 2].
+
+    Alternate rings are rotated by half a sector so the grid covers the disk evenly.
+    """
+    r = jnp.repeat(jnp.arange(1, rings + 1) / rings, angles)
+    turn = jnp.tile(jnp.arange(angles), rings) + 0.5 * (jnp.repeat(jnp.arange(rings), angles) % 2)
+    theta = 2.0 * jnp.pi * turn / angles
+    ring = jnp.stack([r * jnp.cos(theta), r * jnp.sin(theta)], axis=-1)
+    return jnp.concatenate([jnp.zeros((1, 2)), ring], axis=0)
+
+
+def mean_channels(world: World, uav_pos, ea_pos, params: EnvParams, bs_pos) -> network.Channels:
+    """Expected channels (|h~|^2 -> E|h~|^2 = 1) with the true shadowing: what a powerful
+    eavesdropper predicts before the transmissions happen [I-12]."""
+    rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
+    shadow = physics.shadowing_db(rx, world.shadow_freqs, world.shadow_coefs)
+    gain, _ = physics.g2u_gain(
+        rx, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
+    )
+    u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_pos)
+    return network.Channels(g2u=gain[:, :-1], g2e=gain[:, -1], u2f=u2f, u2e=u2e)
+
+
+def expected_eavesdropping(
+    candidates: jax.Array,
+    world: World,
+    uav_pos: jax.Array,
+    plan: network.SlotOutcome,
+    dec: Decoded,
+    params: EnvParams,
+) -> jax.Array:
+    """E(t) (11) the EA-UAV expects at each candidate position, given the LE-UAVs' plan. -> [C].
+
+    The LE-side quantities (what is sent, at which rate) do not depend on where the EA-UAV is,
+    so they are computed once (``plan``); per candidate only the EA's own links are evaluated.
+    """
+    p_gu = physics.dbm_to_watt(params.gu_power_dbm)
+    p_uav = physics.dbm_to_watt(params.uav_power_dbm)
+    p_jam = physics.dbm_to_watt(params.jamming_power_dbm)
+    noise = physics.dbm_to_watt(params.noise_dbm)
+    shadow = physics.shadowing_db(candidates, world.shadow_freqs, world.shadow_coefs)  # [Q, C]
+    g2e, _ = physics.g2u_gain(
+        candidates, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
+    )
+    u2e = physics.u2u_gain(uav_pos, candidates, 0.0, params.ref_gain_db, params.alpha_u2u)  # [Z, C]
+    x = (plan.collected > 0).astype(jnp.float32)
+    phi = dec.phi * (plan.sent > 0)[:, None]
+    collected_q = jnp.sum(plan.collected, axis=1)
+    rate_q = jnp.sum(plan.rate_gu, axis=1)
+    rate_z = jnp.sum(plan.rate_uu, axis=1)
+
+    def at(g_e, u_e):
+        r_e = physics.eavesdropper_gu_rates(x, g_e, dec.jam, u_e, p_gu, p_jam, noise, params.bandwidth_hz)
+        s_e = physics.eavesdropper_u2u_rates(phi, u_e, dec.jam, u_e, p_uav, p_jam, noise, params.bandwidth_hz)
+        return physics.total_eavesdropped(
+            physics.leaked(collected_q, rate_q, r_e), physics.leaked(plan.sent, rate_z, s_e)
+        )
+
+    return jax.vmap(at, in_axes=(1, 1))(g2e, u2e)
+
+
+def clip_to_area(pos: jax.Array, params: EnvParams) -> jax.Array:
+    return jnp.clip(pos, 0.0, params.area_size)
+
+
+def best_response(
+    cfg: ScenarioConfig,
+    world: World,
+    ea_pos: jax.Array,
+    uav_pos: jax.Array,
+    queue: jax.Array,
+    buffer: jax.Array,
+    dec: Decoded,
+    params: EnvParams,
+    bs_pos: jax.Array,
+) -> jax.Array:
+    """argmax of the expected E(t) over reachable candidates (17), coarse then fine. -> [2].
+
+    Candidates closer than d_m to a LE-UAV are dominated by any that are not (2a).
+    """
+    max_step = params.v_max * params.t_fly
+    plan = network.run_slot(
+        queue, buffer, dec, mean_channels(world, uav_pos, ea_pos, params, bs_pos), jnp.zeros_like(queue), params
+    )
+
+    def score(cands):
+        e = expected_eavesdropping(cands, world, uav_pos, plan, dec, params)
+        d = cands[:, None, :] - uav_pos[None, :, :]
+        unsafe = jnp.sum(jnp.sum(d * d, axis=-1) < params.d_min**2, axis=1)
+        return e - 1e9 * unsafe
+
+    coarse = clip_to_area(ea_pos + max_step * polar_offsets(cfg.ea_rings, cfg.ea_angles), params)
+    s = score(coarse)
+    best, best_s = coarse[jnp.argmax(s)], jnp.max(s)
+    if cfg.ea_refine:
+        fine = best + (0.5 * max_step / cfg.ea_rings) * polar_offsets(1, cfg.ea_angles)[1:]
+        # stay reachable: project back onto the disk of radius t_f v_m around the start (2b)
+        off = fine - ea_pos
+        norm = jnp.sqrt(jnp.sum(off * off, axis=-1, keepdims=True))
+        fine = clip_to_area(ea_pos + off * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9)), params)
+        fs = score(fine)
+        best = jnp.where(jnp.max(fs) > best_s, fine[jnp.argmax(fs)], best)
+    return best
+
+
+def limit_step(ea_pos: jax.Array, target: jax.Array, params: EnvParams) -> jax.Array:
+    """Move towards ``target`` by at most t_f v_m (2b), staying inside the area."""
+    off = target - ea_pos
+    norm = jnp.sqrt(jnp.sum(off * off))
+    max_step = params.v_max * params.t_fly
+    return clip_to_area(ea_pos + off * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9)), params)
+
+
+def follow_nearest(ea_pos, uav_pos, params: EnvParams) -> jax.Array:
+    """Chase the nearest LE-UAV, stopping 2 d_m short of it."""
+    d = uav_pos - ea_pos[None, :]
+    dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    i = jnp.argmin(dist)
+    stand_off = 2.0 * params.d_min
+    target = uav_pos[i] - d[i] * stand_off / jnp.maximum(dist[i], 1e-9)
+    return limit_step(ea_pos, target, params)
+
+
+def patrol(ea_pos, time, params: EnvParams) -> jax.Array:
+    """Fly a circle of radius ``patrol_radius_m`` around the area's centre at full speed."""
+    centre = 0.5 * params.area_size * jnp.ones(2)
+    omega = params.v_max * params.t_fly / jnp.maximum(params.patrol_radius_m, 1.0)
+    theta = omega * (time + 1.0)
+    target = centre + params.patrol_radius_m * jnp.stack([jnp.cos(theta), jnp.sin(theta)])
+    return limit_step(ea_pos, target, params)
+
+
+def follower_observation(uav_pos, ea_pos, rate_gu_e, rate_uu_e, time, params: EnvParams) -> jax.Array:
+    """s^e(t): all UAVs' locations and the last eavesdropping rates R_e, S_e (Sec. IV-B). -> [2(Z+1)+Q+Z+1]."""
+    pos = jnp.concatenate([uav_pos.reshape(-1), ea_pos]) / params.area_size
+    rates = jnp.concatenate([rate_gu_e, rate_uu_e]) / params.rate_scale
+    t = jnp.reshape(time / params.max_steps_in_episode, (1,)).astype(jnp.float32)
+    return jnp.concatenate([pos, rates, t])
+
+
+def learned(apply_fn, follower_params, obs, ea_pos, params: EnvParams) -> jax.Array:
+    """A learned policy: ``apply_fn(follower_params, obs) -> move in [-1, 1]^2`` (x t_f v_m)."""
+    move = jnp.clip(apply_fn(follower_params, obs), -1.0, 1.0)
+    return limit_step(ea_pos, ea_pos + move * params.v_max * params.t_fly, params)

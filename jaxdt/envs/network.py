@@ -1,0 +1,119 @@
+"""One slot of the network: collection (4)-(7), forwarding (9)-(10), accounting (11)-(15).
+
+``run_slot`` is THE network step. The real environment feeds it channels computed from the
+hidden world; the digital twin feeds it channels predicted by its models. Both share this code.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxdt import physics
+from jaxdt.config import EnvParams
+from jaxdt.envs.actions import Decoded
+
+
+@struct.dataclass
+class Channels:
+    """Power gains for one slot (linear). g2u [Q, Z], g2e [Q], u2f [Z, F] (col 0 = BS), u2e [Z]."""
+
+    g2u: jax.Array
+    g2e: jax.Array
+    u2f: jax.Array
+    u2e: jax.Array
+
+
+@struct.dataclass
+class SlotOutcome:
+    """Everything a slot produced (Mbit, Mbit/s). Shapes: Q GUs, Z UAVs, F = Z + 1."""
+
+    rate_gu: jax.Array  # [Q, Z] R_{q,z} (4)
+    rate_gu_e: jax.Array  # [Q] R_{q,e} (6)
+    rate_uu: jax.Array  # [Z, F] S_{z,f} (9)
+    rate_uu_e: jax.Array  # [Z] S_{z,e} (10)
+    collected: jax.Array  # [Q, Z] Mbit from GU q into UAV z
+    sent: jax.Array  # [Z] Mbit UAV z sent to its next hop
+    relayed_in: jax.Array  # [Z] Mbit UAV z received from other UAVs
+    leak_gu: jax.Array  # [Q] Mbit intercepted from GU q
+    leak_uav: jax.Array  # [Z] Mbit intercepted from UAV z
+    queue: jax.Array  # [Q] W_q(t+1) (12)
+    buffer: jax.Array  # [Z] D_z(t+1) (13)
+    dropped: jax.Array  # [Z] Mbit discarded at D_x
+    throughput: jax.Array  # u(t) (14)
+    eavesdropped: jax.Array  # E(t) (11)
+    secure_throughput: jax.Array  # U(t) (15)
+
+
+def link_gains(uav_pos, ea_pos, params: EnvParams, bs_pos) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """LoS gains that depend only on positions: u2f [Z, F], u2e [Z], (jamming uses u2e too).
+
+    uav_pos [Z, 2], ea_pos [2], bs_pos [2]. UAV->BS uses the same LoS law with the BS mast height.
+    """
+    to_uav = physics.u2u_gain(uav_pos, uav_pos, 0.0, params.ref_gain_db, params.alpha_u2u)
+    to_bs = physics.u2u_gain(
+        uav_pos, bs_pos[None, :], params.altitude - params.bs_height, params.ref_gain_db, params.alpha_u2u
+    )
+    u2f = jnp.concatenate([to_bs, to_uav], axis=1)
+    u2e = physics.u2u_gain(uav_pos, ea_pos[None, :], 0.0, params.ref_gain_db, params.alpha_u2u)[:, 0]
+    return u2f, u2e
+
+
+def run_slot(
+    queue: jax.Array,
+    buffer: jax.Array,
+    dec: Decoded,
+    ch: Channels,
+    arrivals: jax.Array,
+    params: EnvParams,
+) -> SlotOutcome:
+    """The slot after the flight: collect (t_c), forward (t_r), update queues and buffers.
+
+    queue [Q] W_q(t); buffer [Z] D_z(t); arrivals [Q] d_q (Mbit). Nodes with nothing to send
+    stay silent and cause no interference [I-4].
+    """
+    p_gu = physics.dbm_to_watt(params.gu_power_dbm)
+    p_uav = physics.dbm_to_watt(params.uav_power_dbm)
+    p_jam = physics.dbm_to_watt(params.jamming_power_dbm)
+    noise = physics.dbm_to_watt(params.noise_dbm)
+    bw = params.bandwidth_hz
+
+    # collection sub-slot t_c: (4)-(7)
+    x = dec.x * (queue > 0)[:, None]
+    rate_gu = physics.gu_uav_rates(x, ch.g2u, p_gu, noise, bw)
+    rate_gu_e = physics.eavesdropper_gu_rates(x, ch.g2e, dec.jam, ch.u2e, p_gu, p_jam, noise, bw)
+    collected = physics.gu_collection(queue, x, rate_gu, params.t_collect)
+    collected_q = jnp.sum(collected, axis=1)
+    leak_gu = physics.leaked(collected_q, jnp.sum(rate_gu, axis=1), rate_gu_e)
+    after_collection = buffer + jnp.sum(collected, axis=0)
+
+    # forwarding sub-slot t_r: (9)-(10)
+    phi = dec.phi * (after_collection > 0)[:, None]
+    rate_uu = physics.u2u_rates(phi, ch.u2f, p_uav, noise, bw)
+    rate_uu_e = physics.eavesdropper_u2u_rates(phi, ch.u2e, dec.jam, ch.u2e, p_uav, p_jam, noise, bw)
+    sent, relayed_in = physics.uav_forwarding(after_collection, phi, rate_uu, params.t_relay)
+    leak_uav = physics.leaked(sent, jnp.sum(rate_uu, axis=1), rate_uu_e)
+
+    # accounting: (11)-(15)
+    new_buffer, dropped = physics.uav_buffer_update(after_collection, sent, relayed_in, params.uav_buffer_mbit)
+    new_queue = physics.gu_queue_update(queue, collected_q, arrivals)
+    u = physics.bs_throughput(phi, sent)
+    e = physics.total_eavesdropped(leak_gu, leak_uav)
+    return SlotOutcome(
+        rate_gu=rate_gu,
+        rate_gu_e=rate_gu_e,
+        rate_uu=rate_uu,
+        rate_uu_e=rate_uu_e,
+        collected=collected,
+        sent=sent,
+        relayed_in=relayed_in,
+        leak_gu=leak_gu,
+        leak_uav=leak_uav,
+        queue=new_queue,
+        buffer=new_buffer,
+        dropped=dropped,
+        throughput=u,
+        eavesdropped=e,
+        secure_throughput=physics.secure_throughput(u, e, params.lam),
+    )

@@ -1,0 +1,251 @@
+"""SecureUAV-v0: the paper's "real" environment (Sections III-IV), gymnax 1.x contract.
+
+One slot: the LE-UAVs fly (t_f), the EA-UAV responds (follower), channels are drawn, then the
+network step of ``jaxdt.envs.network.run_slot`` collects (t_c) and forwards (t_r) data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxdt import physics, spaces
+from jaxdt.config import EnvParams, ScenarioConfig
+from jaxdt.envs import actions, eavesdropper, network
+from jaxdt.envs.environment import Environment
+from jaxdt.envs.world import World, arrival_rate, g2u_shadowing, sample_arrivals, world_for_episode
+
+INFO_KEYS = (
+    "throughput", "eavesdropped", "secure_throughput", "generated", "collected", "delivered",
+    "dropped", "queued", "buffered", "penalty_collision", "penalty_speed",
+)  # fmt: skip
+
+
+@struct.dataclass
+class EnvState:
+    """Per-environment state. Q GUs, Z LE-UAVs.
+
+    time: [] slot index t; uav_pos: [Z, 2]; ea_pos: [2]; queue: [Q] W_q (Mbit); buffer: [Z] D_z;
+    world: the hidden world; g2u_db: [Q, Z] the G2U gains (dB) the UAVs measured in the last
+    slot (the twin's channel samples); rate_gu_e: [Q], rate_uu_e: [Z] last eavesdropping rates.
+    """
+
+    time: jax.Array
+    uav_pos: jax.Array
+    ea_pos: jax.Array
+    queue: jax.Array
+    buffer: jax.Array
+    world: World
+    g2u_db: jax.Array
+    rate_gu_e: jax.Array
+    rate_uu_e: jax.Array
+
+
+@struct.dataclass
+class Exogenous:
+    """The random draws of one slot, injected so a reference can replay them exactly.
+
+    fading_uav: [Q, Z, 2] and fading_ea: [Q, 2] standard normals of the Rician NLoS terms;
+    arrivals: [Q] Mbit arriving at each GU (d_q in (12)).
+    """
+
+    fading_uav: jax.Array
+    fading_ea: jax.Array
+    arrivals: jax.Array
+
+
+class SecureUAV(Environment):
+    """LE-UAVs collect, relay and jam against an eavesdropping UAV. See docs/MODEL.md."""
+
+    def __init__(self, cfg: ScenarioConfig | None = None, follower_apply: Callable | None = None):
+        self.cfg = cfg or ScenarioConfig()
+        if self.cfg.follower == "learned" and follower_apply is None:
+            raise ValueError("follower='learned' needs follower_apply=fn(follower_params, obs) -> move [2]")
+        self.follower_apply = follower_apply
+
+    # jit treats the env as a static argument: hash/eq by configuration
+    def __hash__(self) -> int:
+        return hash((type(self), self.cfg, self.follower_apply))
+
+    def __eq__(self, other: Any) -> bool:
+        return type(self) is type(other) and (self.cfg, self.follower_apply) == (other.cfg, other.follower_apply)
+
+    @property
+    def name(self) -> str:
+        return "SecureUAV-v0"
+
+    @property
+    def default_params(self) -> EnvParams:
+        return self.cfg.params()
+
+    # --- spaces ------------------------------------------------------------------------------
+    def action_space(self, params: EnvParams | None = None) -> spaces.Dict:
+        return actions.action_space(self.cfg)
+
+    def observation_space(self, params: EnvParams | None = None) -> spaces.Box:
+        return spaces.Box(-jnp.inf, jnp.inf, (self.obs_size,))
+
+    @property
+    def obs_size(self) -> int:
+        q, z = self.cfg.num_gus, self.cfg.num_uavs
+        size = 2 * z + 2 + z + q * z + z * (z + 1) + 1
+        return size + (2 * q if self.cfg.observation == "ideal" else 0)
+
+    # --- reset ---------------------------------------------------------------------------------
+    def reset_env(self, key: jax.Array, params: EnvParams):
+        k_world, k_uav, k_ea = jax.random.split(key, 3)
+        q, z = self.cfg.num_gus, self.cfg.num_uavs
+        world = world_for_episode(k_world, self.cfg, params)
+        bs = bs_position(params)
+        # LE-UAVs take off near the BS; the EA-UAV starts somewhere in the middle of the area.
+        uav_pos = eavesdropper.clip_to_area(bs + jax.random.uniform(k_uav, (z, 2)) * 0.1 * params.area_size, params)
+        ea_pos = (0.25 + 0.5 * jax.random.uniform(k_ea, (2,))) * params.area_size
+        shadow = g2u_shadowing(world, uav_pos)
+        _, g2u_db = physics.g2u_gain(
+            uav_pos, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
+        )
+        state = EnvState(
+            time=jnp.asarray(0, jnp.int32),
+            uav_pos=uav_pos,
+            ea_pos=ea_pos,
+            queue=jnp.full((q,), params.initial_queue_mbit),
+            buffer=jnp.zeros((z,)),
+            world=world,
+            g2u_db=g2u_db,
+            rate_gu_e=jnp.zeros((q,)),
+            rate_uu_e=jnp.zeros((z,)),
+        )
+        return self.get_obs(state, params), state
+
+    # --- step ------------------------------------------------------------------------------------
+    def sample_exogenous(self, key: jax.Array, state: EnvState, params: EnvParams) -> Exogenous:
+        k_f, k_e, k_a = jax.random.split(key, 3)
+        q, z = self.cfg.num_gus, self.cfg.num_uavs
+        return Exogenous(
+            fading_uav=jax.random.normal(k_f, (q, z, 2)),
+            fading_ea=jax.random.normal(k_e, (q, 2)),
+            arrivals=sample_arrivals(k_a, arrival_rate(state.world, state.time, params), params),
+        )
+
+    def step_env(self, key: jax.Array, state: EnvState, action: dict, params: EnvParams):
+        exo = self.sample_exogenous(key, state, params)
+        new_state, out, extras = self.transition(state, action, exo, params)
+        info = {k: extras[k] for k in INFO_KEYS}
+        info["ea_reward"] = extras["ea_reward"]
+        obs = self.get_obs(new_state, params)
+        return obs, new_state, extras["reward"], jnp.asarray(False), info
+
+    def transition(self, state: EnvState, action: dict, exo: Exogenous, params: EnvParams):
+        """The deterministic slot given its random draws. -> (state', SlotOutcome, scalars dict)."""
+        dec = actions.decode(action, params)
+        bs = bs_position(params)
+        max_step = params.v_max * params.t_fly
+        # flying sub-slot: (2); moves beyond t_f v_m are clipped to it and penalised by r_v
+        norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
+        step = dec.step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9))
+        uav_pos = eavesdropper.clip_to_area(state.uav_pos + step, params)
+        ea_pos = self.follow(state, uav_pos, dec, params, bs)
+        # channels of this slot
+        rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
+        shadow = g2u_shadowing(state.world, rx)
+        fading = jnp.concatenate(
+            [
+                physics.rician_power(exo.fading_uav, params.rician_k_db),
+                physics.rician_power(exo.fading_ea, params.rician_k_db)[:, None],
+            ],
+            axis=1,
+        )
+        gain, gain_db = physics.g2u_gain(
+            rx, state.world.gu_pos, shadow, fading, params.altitude, params.ref_gain_db, params.alpha_g2u
+        )
+        u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs)
+        ch = network.Channels(g2u=gain[:, :-1], g2e=gain[:, -1], u2f=u2f, u2e=u2e)
+        out = network.run_slot(state.queue, state.buffer, dec, ch, exo.arrivals, params)
+        # penalties and reward (18); the follower's reward (19)
+        r_f = physics.collision_penalty(uav_pos, params.d_min)
+        r_v = physics.speed_penalty(dec.step, max_step)
+        reward = physics.leader_reward(out.secure_throughput, r_f, r_v, params.mu1, params.mu2)
+        p_e = physics.follower_penalty(
+            ea_pos, uav_pos, ea_pos - state.ea_pos, params.d_min, max_step, params.mu1, params.mu2
+        )
+        new_state = EnvState(
+            time=state.time + 1,
+            uav_pos=uav_pos,
+            ea_pos=ea_pos,
+            queue=out.queue,
+            buffer=out.buffer,
+            world=state.world,
+            g2u_db=gain_db[:, :-1],
+            rate_gu_e=out.rate_gu_e,
+            rate_uu_e=out.rate_uu_e,
+        )
+        extras = {
+            "throughput": out.throughput,
+            "eavesdropped": out.eavesdropped,
+            "secure_throughput": out.secure_throughput,
+            "generated": jnp.sum(exo.arrivals),
+            "collected": jnp.sum(out.collected),
+            "delivered": out.throughput,
+            "dropped": jnp.sum(out.dropped),
+            "queued": jnp.sum(out.queue),
+            "buffered": jnp.sum(out.buffer),
+            "penalty_collision": r_f,
+            "penalty_speed": r_v,
+            "reward": reward,
+            "ea_reward": physics.follower_reward(out.eavesdropped, p_e, params.mu_e),
+        }
+        return new_state, out, extras
+
+    def follow(self, state: EnvState, uav_pos, dec: actions.Decoded, params: EnvParams, bs) -> jax.Array:
+        """The EA-UAV's move after the leaders committed theirs. -> [2]."""
+        kind = self.cfg.follower
+        if kind == "best_response":
+            return eavesdropper.best_response(
+                self.cfg, state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs
+            )
+        if kind == "static":
+            return state.ea_pos
+        if kind == "patrol":
+            return eavesdropper.patrol(state.ea_pos, state.time, params)
+        if kind == "follow_nearest":
+            return eavesdropper.follow_nearest(state.ea_pos, uav_pos, params)
+        obs = eavesdropper.follower_observation(
+            uav_pos, state.ea_pos, state.rate_gu_e, state.rate_uu_e, state.time, params
+        )
+        return eavesdropper.learned(self.follower_apply, params.follower_params, obs, state.ea_pos, params)
+
+    # --- observation ---------------------------------------------------------------------------
+    def get_obs(self, state: EnvState, params: EnvParams) -> jax.Array:
+        """s^l(t) = {L, R, S, D} (Sec. IV-B), normalised. -> [obs_size] float32.
+
+        L: all UAVs' positions / area; R: achievable G2U rates from the last channel measurements;
+        S: achievable U2U/U2B rates at the current positions; D: buffers / D_x; t / T.
+        ``observation='ideal'`` appends the true GU queues and arrival rates (Ideal PPO).
+        """
+        p_gu = physics.dbm_to_watt(params.gu_power_dbm)
+        p_uav = physics.dbm_to_watt(params.uav_power_dbm)
+        noise = physics.dbm_to_watt(params.noise_dbm)
+        bw = params.bandwidth_hz
+        r = physics.rate_mbps(p_gu * physics.db_to_linear(state.g2u_db), noise, bw)
+        u2f, _ = network.link_gains(state.uav_pos, state.ea_pos, params, bs_position(params))
+        s = physics.rate_mbps(p_uav * u2f, noise, bw) * (1.0 - jnp.eye(*u2f.shape, k=1))  # no self-links
+        parts = [
+            state.uav_pos.reshape(-1) / params.area_size,
+            state.ea_pos / params.area_size,
+            state.buffer / params.uav_buffer_mbit,
+            r.reshape(-1) / params.rate_scale,
+            s.reshape(-1) / params.rate_scale,
+            jnp.reshape(state.time / params.max_steps_in_episode, (1,)),
+        ]
+        if self.cfg.observation == "ideal":
+            rate = arrival_rate(state.world, state.time, params) * params.packet_mbit
+            parts += [state.queue / params.uav_buffer_mbit, rate / params.rate_scale]
+        return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
+
+
+def bs_position(params: EnvParams) -> jax.Array:
+    return jnp.stack([params.bs_x, params.bs_y])
