@@ -1,0 +1,529 @@
+"""PPO as one pure, jittable function (PureJaxRL's shape), for any gymnax-1.x environment.
+
+    train = make_train(PPOConfig(...), env, env_params)
+    out = jax.jit(train)(key)                  # or jax.jit(jax.vmap(train))(keys): many seeds
+    out["metrics"]["episode_return"]           # [num_updates]
+
+``train`` is nested ``lax.scan``s: updates -> rollout of ``num_envs`` environments for
+``num_steps`` -> GAE (a reverse scan) -> epochs -> shuffled minibatches. What differs from a
+minimal PPO:
+
+- Truncation is not termination. A time-limit end bootstraps from the value of the observation
+  before the auto-reset (``info["final_observation"]``); only ``terminated`` zeroes the
+  bootstrap. Both end the GAE trace (the next transition belongs to a new episode).
+- Actor and critic are separate networks with separate Adam optimisers and learning rates;
+  each network's gradient is clipped to ``max_grad_norm`` on its own.
+- The training reward can be shaped: ``reward_fn(reward, info)`` and/or
+  ``bonus_coef * info[bonus_info_key]`` (RPPO's ``kappa * c(x)``), then ``reward_scale``.
+  Episode returns in the metrics are always of the environment's own reward.
+- Categorical actions can be masked: ``action_mask_fn(env_state, env_params)`` gives the mask
+  for the next action (see ``jaxdt.rl.distributions``).
+- Everything the loop carries is one pytree (``RunnerState``), so it can be checkpointed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from jaxdt.rl.distributions import make_distribution_head
+from jaxdt.rl.networks import ACTIVATIONS, Actor, Critic, init_actor_critic
+
+
+# --- configuration ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters. Defaults: PureJaxRL's CartPole setting; ``paper()``: the paper's."""
+
+    total_timesteps: int = 500_000  # environment steps, all envs together
+    num_envs: int = 4
+    num_steps: int = 128  # rollout length per env per update
+    num_epochs: int = 4
+    num_minibatches: int = 4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2  # policy ratio clip
+    vf_clip_eps: float = 0.2  # value clip around the rollout's value; 0 disables
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5  # per network
+    actor_lr: float = 2.5e-4
+    critic_lr: float = 2.5e-4
+    anneal_lr: bool = True  # linear decay to 0 over the run
+    adam_eps: float = 1e-5
+    normalize_advantages: bool = True  # per minibatch
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    init_log_std: float = 0.0  # Box heads: initial log-std of the pre-squash Gaussian
+    reward_scale: float = 1.0  # multiplies the (shaped) training reward
+    bonus_info_key: str | None = None  # reward += bonus_coef * info[bonus_info_key]
+    bonus_coef: float = 0.0
+    log_info_keys: tuple[str, ...] = ()  # info entries logged as per-update means
+    log_every: int = 0  # print progress every this many updates; 0 = silent
+
+    def __post_init__(self):
+        def check(name, ok, expected):
+            if not ok:
+                raise ValueError(f"PPOConfig.{name}={getattr(self, name)!r} must be {expected}")
+
+        for name in ("total_timesteps", "num_envs", "num_steps", "num_epochs", "num_minibatches"):
+            value = getattr(self, name)
+            check(name, isinstance(value, int) and value >= 1, "an integer >= 1")
+        check("gamma", 0.0 < self.gamma <= 1.0, "in (0, 1]")
+        check("gae_lambda", 0.0 <= self.gae_lambda <= 1.0, "in [0, 1]")
+        check("clip_eps", 0.0 < self.clip_eps < 1.0, "in (0, 1)")
+        check("vf_clip_eps", self.vf_clip_eps >= 0.0, ">= 0 (0 disables value clipping)")
+        check("ent_coef", self.ent_coef >= 0.0, ">= 0")
+        check("vf_coef", self.vf_coef > 0.0, "> 0")
+        check("max_grad_norm", self.max_grad_norm > 0.0, "> 0")
+        check("actor_lr", 0.0 < self.actor_lr < 1.0, "in (0, 1)")
+        check("critic_lr", 0.0 < self.critic_lr < 1.0, "in (0, 1)")
+        check("adam_eps", self.adam_eps > 0.0, "> 0")
+        check(
+            "hidden_sizes",
+            isinstance(self.hidden_sizes, tuple)
+            and len(self.hidden_sizes) > 0
+            and all(isinstance(w, int) and w >= 1 for w in self.hidden_sizes),
+            "a non-empty tuple of integers >= 1",
+        )
+        check("activation", self.activation in ACTIVATIONS, f"one of {sorted(ACTIVATIONS)}")
+        check("init_log_std", -5.0 <= self.init_log_std <= 2.0, "in [-5, 2]")
+        check("reward_scale", math.isfinite(self.reward_scale) and self.reward_scale > 0, "> 0")
+        check("bonus_coef", math.isfinite(self.bonus_coef), "finite")
+        check("log_info_keys", isinstance(self.log_info_keys, tuple), "a tuple of strings")
+        check("log_every", isinstance(self.log_every, int) and self.log_every >= 0, ">= 0")
+        check(
+            "num_minibatches",
+            self.batch_size % self.num_minibatches == 0,
+            f"a divisor of num_envs * num_steps = {self.batch_size}",
+        )
+        check(
+            "total_timesteps",
+            self.total_timesteps >= self.batch_size,
+            f">= num_envs * num_steps = {self.batch_size}",
+        )
+
+    @property
+    def batch_size(self) -> int:
+        """Transitions per update: ``num_envs * num_steps``."""
+        return self.num_envs * self.num_steps
+
+    @property
+    def minibatch_size(self) -> int:
+        return self.batch_size // self.num_minibatches
+
+    @property
+    def num_updates(self) -> int:
+        return self.total_timesteps // self.batch_size
+
+    @classmethod
+    def paper(cls, **overrides) -> PPOConfig:
+        """The paper's Table I: actor LR 1e-4, critic LR 1e-3, gamma 0.95, batch 1500 (the
+        "replay buffer": 10 envs x 150 steps), minibatch 150. Its "epsilon ... 0.1" is read as
+        PPO's clip epsilon (PPO has no epsilon-greedy). The rest are our PureJaxRL defaults.
+        """
+        base = dict(
+            actor_lr=1e-4,
+            critic_lr=1e-3,
+            gamma=0.95,
+            num_envs=10,
+            num_steps=150,
+            num_minibatches=10,
+            clip_eps=0.1,
+            vf_clip_eps=0.0,  # the critic's own LR is 10x the actor's: no need to hold it back
+        )
+        return cls(**{**base, **overrides})
+
+
+# --- the state the loop carries -----------------------------------------------------------------
+@struct.dataclass
+class TrainState:
+    """Network parameters ``{"actor", "critic"}``, optimiser state and gradient-step count."""
+
+    params: Any
+    opt_state: Any
+    step: jax.Array  # [] int32
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Running episode bookkeeping (environment reward, not the shaped one)."""
+
+    returns: jax.Array  # [num_envs] return of the episode in progress
+    lengths: jax.Array  # [num_envs] int32
+    last_return: jax.Array  # [] mean return of the last update that finished an episode
+    last_length: jax.Array  # []
+
+
+@struct.dataclass
+class RunnerState:
+    """Everything ``train`` carries between updates: one pytree, checkpointable as is."""
+
+    train: TrainState
+    env_state: Any  # batched over num_envs
+    obs: jax.Array  # [num_envs, obs_dim]
+    rng: jax.Array
+    update: jax.Array  # [] int32, completed PPO updates
+    episodes: EpisodeStats
+
+
+class Transition(NamedTuple):
+    """One rollout step of all envs; leaves are [num_envs, ...] (stacked to [num_steps, ...])."""
+
+    obs: jax.Array  # [N, obs_dim] observation the action was chosen from
+    raw_action: Any  # [N, ...] the sampled raw action (pre-squash for Box components)
+    log_prob: jax.Array  # [N] under the rollout policy
+    value: jax.Array  # [N] V(obs) under the rollout critic
+    reward: jax.Array  # [N] training reward (shaped, scaled)
+    terminated: jax.Array  # [N] bool: true end, no bootstrap
+    truncated: jax.Array  # [N] bool: time limit, bootstrap from final_obs
+    final_obs: jax.Array  # [N, obs_dim] next observation before any auto-reset
+    mask: Any  # action mask the action was sampled under (None without masks)
+    episode_return: jax.Array  # [N] return of an episode that ended here, else 0
+    episode_length: jax.Array  # [N]
+    done: jax.Array  # [N] bool: terminated or truncated
+    info: dict  # the config.log_info_keys entries, [N, ...]
+
+
+# --- the pieces ----------------------------------------------------------------------------------
+def compute_gae(
+    rewards: jax.Array,
+    values: jax.Array,
+    next_values: jax.Array,
+    terminated: jax.Array,
+    truncated: jax.Array,
+    gamma: float,
+    gae_lambda: float,
+) -> tuple[jax.Array, jax.Array]:
+    """Generalised advantage estimates over time-major arrays [T, ...].
+
+    ``next_values[t]`` is V of the state reached at step t *before* any auto-reset. Then
+    ``delta_t = r_t + gamma * (1 - terminated_t) * next_values_t - values_t`` and
+    ``A_t = delta_t + gamma * lambda * (1 - done_t) * A_{t+1}`` with ``done = terminated |
+    truncated``: a truncated step still bootstraps, but its trace stops (step t+1 is a new
+    episode). Returns ``(advantages, returns = advantages + values)``, both [T, ...].
+    """
+    not_terminated = 1.0 - terminated.astype(jnp.float32)
+    not_done = 1.0 - jnp.logical_or(terminated, truncated).astype(jnp.float32)
+    deltas = rewards + gamma * not_terminated * next_values - values
+
+    def backward(next_advantage, x):
+        delta, carry_on = x
+        advantage = delta + gamma * gae_lambda * carry_on * next_advantage
+        return advantage, advantage
+
+    _, advantages = jax.lax.scan(
+        backward, jnp.zeros_like(deltas[0]), (deltas, not_done), reverse=True
+    )
+    return advantages, advantages + values
+
+
+def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
+    """Two clipped Adams, one per network, over params ``{"actor": ..., "critic": ...}``."""
+    steps_per_update = config.num_epochs * config.num_minibatches
+
+    def adam(lr: float) -> optax.GradientTransformation:
+        if config.anneal_lr:
+            # PureJaxRL's schedule: constant within an update, linear to 0 across updates.
+            def learning_rate(count):
+                return lr * (1.0 - (count // steps_per_update) / config.num_updates)
+        else:
+            learning_rate = lr
+        return optax.chain(
+            optax.clip_by_global_norm(config.max_grad_norm),
+            optax.adam(learning_rate, eps=config.adam_eps),
+        )
+
+    return optax.multi_transform(
+        {"actor": adam(config.actor_lr), "critic": adam(config.critic_lr)},
+        {"actor": "actor", "critic": "critic"},
+    )
+
+
+def make_actor_critic(config: PPOConfig, env, env_params) -> tuple[Actor, Critic, Any]:
+    """The networks ``make_train`` trains, and the action head: rebuild them to use a policy."""
+    head = make_distribution_head(env.action_space(env_params), config.init_log_std)
+    actor = Actor(head, config.hidden_sizes, config.activation)
+    critic = Critic(config.hidden_sizes, config.activation)
+    return actor, critic, head
+
+
+def ppo_loss(params, actor: Actor, critic: Critic, batch: dict, config: PPOConfig):
+    """Clipped-surrogate PPO loss on one minibatch; leaves of ``batch`` are [B, ...].
+
+    ``batch`` holds obs, raw_action, mask, log_prob, value (old), advantage, target.
+    Returns ``(total_loss, (actor_loss, value_loss, entropy, approx_kl, clip_fraction))``.
+    """
+    dist = actor.apply(params["actor"], batch["obs"], batch["mask"])
+    log_prob = dist.log_prob(batch["raw_action"])
+    entropy = dist.entropy().mean()
+
+    advantage = batch["advantage"]
+    if config.normalize_advantages:
+        advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+    log_ratio = log_prob - batch["log_prob"]
+    ratio = jnp.exp(log_ratio)
+    surrogate = jnp.minimum(
+        ratio * advantage, jnp.clip(ratio, 1.0 - config.clip_eps, 1.0 + config.clip_eps) * advantage
+    )
+    actor_loss = -surrogate.mean()
+
+    value = critic.apply(params["critic"], batch["obs"])
+    value_error = jnp.square(value - batch["target"])
+    if config.vf_clip_eps > 0:
+        clipped = batch["value"] + jnp.clip(
+            value - batch["value"], -config.vf_clip_eps, config.vf_clip_eps
+        )
+        value_error = jnp.maximum(value_error, jnp.square(clipped - batch["target"]))
+    value_loss = 0.5 * value_error.mean()
+
+    total = actor_loss + config.vf_coef * value_loss - config.ent_coef * entropy
+    approx_kl = ((ratio - 1.0) - log_ratio).mean()  # the low-variance k3 estimator
+    clip_fraction = (jnp.abs(ratio - 1.0) > config.clip_eps).mean()
+    return total, (actor_loss, value_loss, entropy, approx_kl, clip_fraction)
+
+
+# --- the training function -----------------------------------------------------------------------
+def make_train(
+    config: PPOConfig,
+    env,
+    env_params,
+    *,
+    reward_fn: Callable[[jax.Array, dict], jax.Array] | None = None,
+    action_mask_fn: Callable[[Any, Any], Any] | None = None,
+) -> Callable[[jax.Array], dict]:
+    """Build ``train(key) -> {"runner_state", "train_state", "metrics"}``.
+
+    ``reward_fn(reward [N], info) -> reward [N]`` shapes the training reward (applied to the
+    batch of ``num_envs`` envs). ``action_mask_fn(env_state, env_params) -> mask`` (one env,
+    unbatched) masks categorical actions. ``metrics`` are arrays [num_updates]: episode_return
+    and episode_length (mean over episodes finished in the update, the previous value carried
+    forward, 0 before the first), episodes (how many finished), timesteps, actor_loss,
+    value_loss, entropy, approx_kl, clip_fraction, and one entry per ``config.log_info_keys``.
+    """
+    actor, critic, head = make_actor_critic(config, env, env_params)
+    tx = make_optimizer(config)
+    n_envs, n_steps = config.num_envs, config.num_steps
+    reset_envs = jax.vmap(env.reset, in_axes=(0, None))
+    step_envs = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    mask_envs = None if action_mask_fn is None else jax.vmap(action_mask_fn, in_axes=(0, None))
+
+    def probe_info(key):
+        _, state = env.reset(key, env_params)
+        action = env.action_space(env_params).sample(key)
+        return env.step(key, state, action, env_params)[-1]
+
+    # Whether the env reports the pre-reset observation decides the truncation bootstrap.
+    has_final_obs = "final_observation" in jax.eval_shape(probe_info, jax.random.PRNGKey(0))
+
+    def training_reward(reward, info):
+        reward = reward.astype(jnp.float32)
+        if reward_fn is not None:
+            reward = reward_fn(reward, info)
+        if config.bonus_info_key is not None:
+            reward = reward + config.bonus_coef * info[config.bonus_info_key]
+        return config.reward_scale * reward
+
+    def env_step(runner: RunnerState, _):
+        """One action in every env: [N] transitions."""
+        rng, key_action, key_env = jax.random.split(runner.rng, 3)
+        params = runner.train.params
+        mask = None if mask_envs is None else mask_envs(runner.env_state, env_params)
+        dist = actor.apply(params["actor"], runner.obs, mask)
+        raw_action, log_prob = dist.sample_and_log_prob(seed=key_action)
+        value = critic.apply(params["critic"], runner.obs)
+
+        obs, env_state, reward, terminated, truncated, info = step_envs(
+            jax.random.split(key_env, n_envs),
+            runner.env_state,
+            head.to_action(raw_action),
+            env_params,
+        )
+        obs = obs.astype(jnp.float32)
+        missing = [k for k in config.log_info_keys if k not in info]
+        if missing:
+            raise ValueError(f"log_info_keys {missing} are not in the env's info {sorted(info)}")
+
+        done = jnp.logical_or(terminated, truncated)
+        ep = runner.episodes
+        ep_return = ep.returns + reward
+        ep_length = ep.lengths + 1
+        transition = Transition(
+            obs=runner.obs,
+            raw_action=raw_action,
+            log_prob=log_prob,
+            value=value,
+            reward=training_reward(reward, info),
+            terminated=terminated,
+            truncated=truncated,
+            # Without final_observation the pre-reset state is unknown: treat a time limit as
+            # an end (see the GAE fallback in update_step).
+            final_obs=info.get("final_observation", obs).astype(jnp.float32),
+            mask=mask,
+            episode_return=jnp.where(done, ep_return, 0.0),
+            episode_length=jnp.where(done, ep_length, 0),
+            done=done,
+            info={k: info[k] for k in config.log_info_keys},
+        )
+        episodes = ep.replace(
+            returns=jnp.where(done, 0.0, ep_return), lengths=jnp.where(done, 0, ep_length)
+        )
+        runner = runner.replace(env_state=env_state, obs=obs, rng=rng, episodes=episodes)
+        return runner, transition
+
+    def advantages_of(traj: Transition, params, last_obs):
+        """[T, N] advantages and value targets for one rollout."""
+        if has_final_obs:
+            next_values = critic.apply(params["critic"], traj.final_obs)
+            terminated = traj.terminated
+        else:
+            last_value = critic.apply(params["critic"], last_obs)
+            next_values = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)
+            terminated = traj.done
+        return compute_gae(
+            traj.reward,
+            traj.value,
+            next_values,
+            terminated,
+            traj.truncated,
+            config.gamma,
+            config.gae_lambda,
+        )
+
+    def minibatch_step(train: TrainState, batch):
+        grad_fn = jax.value_and_grad(ppo_loss, has_aux=True)
+        (_, aux), grads = grad_fn(train.params, actor, critic, batch, config)
+        updates, opt_state = tx.update(grads, train.opt_state, train.params)
+        params = optax.apply_updates(train.params, updates)
+        return TrainState(params, opt_state, train.step + 1), aux
+
+    def epoch(carry, _):
+        """One pass over the batch [T*N] in shuffled minibatches."""
+        train, batch, rng = carry
+        rng, key = jax.random.split(rng)
+        order = jax.random.permutation(key, config.batch_size)
+        minibatches = jax.tree.map(
+            lambda x: x[order].reshape(config.num_minibatches, -1, *x.shape[1:]), batch
+        )
+        train, aux = jax.lax.scan(minibatch_step, train, minibatches)
+        return (train, batch, rng), aux
+
+    def update_step(runner: RunnerState, _):
+        """Rollout -> GAE -> epochs of minibatch updates -> metrics for this update."""
+        runner, traj = jax.lax.scan(env_step, runner, None, n_steps)
+        advantages, targets = advantages_of(traj, runner.train.params, runner.obs)
+
+        batch = {
+            "obs": traj.obs,
+            "raw_action": traj.raw_action,
+            "mask": traj.mask,
+            "log_prob": traj.log_prob,
+            "value": traj.value,
+            "advantage": advantages,
+            "target": targets,
+        }
+        batch = jax.tree.map(lambda x: x.reshape(n_steps * n_envs, *x.shape[2:]), batch)
+        rng, key = jax.random.split(runner.rng)
+        (train, _, _), aux = jax.lax.scan(
+            epoch, (runner.train, batch, key), None, config.num_epochs
+        )
+
+        # Episodes finished during this rollout; carry the last mean forward if none did.
+        finished = traj.done.sum()
+        some = finished > 0
+        ep = runner.episodes
+        last_return = jnp.where(
+            some, traj.episode_return.sum() / jnp.maximum(finished, 1), ep.last_return
+        )
+        last_length = jnp.where(
+            some, traj.episode_length.sum() / jnp.maximum(finished, 1), ep.last_length
+        )
+        runner = runner.replace(
+            train=train,
+            rng=rng,
+            update=runner.update + 1,
+            episodes=ep.replace(last_return=last_return, last_length=last_length),
+        )
+        actor_loss, value_loss, entropy, approx_kl, clip_fraction = (a.mean() for a in aux)
+        metrics = {
+            "episode_return": last_return,
+            "episode_length": last_length,
+            "episodes": finished,
+            "timesteps": runner.update * config.batch_size,
+            "actor_loss": actor_loss,
+            "value_loss": value_loss,
+            "entropy": entropy,
+            "approx_kl": approx_kl,
+            "clip_fraction": clip_fraction,
+            **{k: v.mean() for k, v in traj.info.items()},
+        }
+        if config.log_every > 0:
+            # runner.update is not batched under vmap over seeds, so this stays a real cond.
+            jax.lax.cond(
+                runner.update % config.log_every == 0,
+                lambda m: jax.debug.callback(_print_progress, config.num_updates, m),
+                lambda m: None,
+                {**metrics, "update": runner.update},
+            )
+        return runner, metrics
+
+    def train(key: jax.Array) -> dict:
+        key_init, key_reset, key_run = jax.random.split(key, 3)
+        obs, env_state = reset_envs(jax.random.split(key_reset, n_envs), env_params)
+        obs = obs.astype(jnp.float32)
+        params = init_actor_critic(key_init, actor, critic, obs[0])
+        runner = RunnerState(
+            train=TrainState(params, tx.init(params), jnp.zeros((), jnp.int32)),
+            env_state=env_state,
+            obs=obs,
+            rng=key_run,
+            update=jnp.zeros((), jnp.int32),
+            episodes=EpisodeStats(
+                returns=jnp.zeros(n_envs, jnp.float32),
+                lengths=jnp.zeros(n_envs, jnp.int32),
+                last_return=jnp.zeros((), jnp.float32),
+                last_length=jnp.zeros((), jnp.float32),
+            ),
+        )
+        runner, metrics = jax.lax.scan(update_step, runner, None, config.num_updates)
+        return {"runner_state": runner, "train_state": runner.train, "metrics": metrics}
+
+    return train
+
+
+def _print_progress(num_updates: int, metrics: dict) -> None:
+    """Host-side progress line; under vmap over seeds each value is per seed."""
+
+    def fmt(x, digits):
+        x = np.asarray(x, np.float64)
+        return f"{x:.{digits}f}" if x.ndim == 0 else np.array2string(x, precision=digits)
+
+    update = int(np.max(metrics["update"]))
+    print(
+        f"[ppo] update {update}/{num_updates} | steps {int(np.max(metrics['timesteps']))} | "
+        f"return {fmt(metrics['episode_return'], 1)} | value_loss {fmt(metrics['value_loss'], 3)}"
+        f" | entropy {fmt(metrics['entropy'], 3)} | kl {fmt(metrics['approx_kl'], 4)}",
+        flush=True,
+    )
+
+
+__all__ = [
+    "EpisodeStats",
+    "PPOConfig",
+    "RunnerState",
+    "TrainState",
+    "Transition",
+    "compute_gae",
+    "make_actor_critic",
+    "make_optimizer",
+    "make_train",
+    "ppo_loss",
+]
