@@ -75,12 +75,12 @@ class ScenarioConfig:
     fixed_jammer: int = 0  # the UAV that always jams under fixed_jamming
     # --- eavesdropper (follower) -------------------------------------------------------------
     follower: str = "best_response"
-    ea_rings: int = 2  # best response: polar grid of reachable points, rings x angles + stay
-    ea_angles: int = 8
+    ea_rings: int = 1  # best response: polar grid of reachable points, rings x angles + stay
+    ea_angles: int = 8  # (1 + 8 coarse + 8 fine = 17 candidates by default)
     ea_refine: bool = True  # second, finer polar grid around the first argmax
     patrol_radius_m: float = 600.0
     # --- world (hidden from the agent) ---------------------------------------------------------
-    randomize_world: bool = True  # draw GU positions/shadowing/hotspots per episode from the key
+    randomize_world: bool = False  # True: draw GU positions/shadowing/hotspots per episode from the key
     world_seed: int = 0  # the fixed world used when randomize_world is False
     shadow_features: int = 16  # random Fourier features of the shadowing field
     num_hotspots: int = 2
@@ -185,6 +185,7 @@ class EnvParams:
     randomize_world: jnp.ndarray
     world_seed: jnp.ndarray
     follower_params: Any = None  # parameters of a learned follower policy
+    world: Any = None  # the fixed hidden world (a jaxdt.envs.world.World), set by the env
 
 
 # --- validation rules: each raises ValueError naming the field, the value and the range ------

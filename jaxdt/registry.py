@@ -9,9 +9,10 @@ from jaxdt.config import EnvParams, ScenarioConfig
 
 # name -> scenario defaults on top of ScenarioConfig()
 _REGISTRY: dict[str, dict[str, Any]] = {
+    # the paper's deployment: one fixed hidden world (of world_seed) that a twin can learn
     "SecureUAV-v0": {},
-    # the DT-SLAM deployment: one fixed real world that the twin learns over time
-    "SecureUAV-FixedWorld-v0": {"randomize_world": False},
+    # a new hidden world (GUs, shadowing, hotspots) drawn from the reset key every episode
+    "SecureUAV-RandomWorld-v0": {"randomize_world": True},
 }
 
 

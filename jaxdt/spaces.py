@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxdt import rng
+
 
 class Space:
     def sample(self, key: jax.Array) -> Any:  # noqa: D401 - interface
@@ -55,7 +57,7 @@ class MultiDiscrete(Space):
         return f"MultiDiscrete(shape={self.shape}, max={int(self.nvec.max())})"
 
     def sample(self, key):
-        u = jax.random.uniform(key, self.shape)
+        u = rng.uniform(key, self.shape)
         return jnp.minimum(jnp.floor(u * self.nvec), self.nvec - 1).astype(self.dtype)
 
     def contains(self, x):
@@ -73,7 +75,7 @@ class Box(Space):
         return f"Box(shape={self.shape})"
 
     def sample(self, key):
-        return jax.random.uniform(key, self.shape, self.dtype, self.low, self.high)
+        return rng.uniform(key, self.shape, self.low, self.high, self.dtype)
 
     def contains(self, x):
         x = jnp.asarray(x)

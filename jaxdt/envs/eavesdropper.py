@@ -29,14 +29,18 @@ def polar_offsets(rings: int, angles: int) -> jax.Array:
     return jnp.concatenate([jnp.zeros((1, 2)), ring], axis=0)
 
 
+def path_loss_gain(rx_pos: jax.Array, gu_pos: jax.Array, params: EnvParams) -> jax.Array:
+    """omega_0 d^-alpha of every GU to receivers rx_pos [R, 2]: the G2U gain without shadowing
+    and with E|h~|^2 = 1, the eavesdropper's model of the channels [I-12]. -> [Q, R]."""
+    d2 = physics.squared_distance(gu_pos, rx_pos, params.altitude)
+    return physics.db_to_linear(physics.large_scale_gain_db(d2, params.ref_gain_db, params.alpha_g2u))
+
+
 def mean_channels(world: World, uav_pos, ea_pos, params: EnvParams, bs_pos) -> network.Channels:
-    """Expected channels (|h~|^2 -> E|h~|^2 = 1) with the true shadowing: what a powerful
-    eavesdropper predicts before the transmissions happen [I-12]."""
+    """The channels the EA-UAV expects before the transmissions happen: it knows where everyone
+    is, not the hidden shadowing nor the coming fading [I-12]."""
     rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
-    shadow = physics.shadowing_db(rx, world.shadow_freqs, world.shadow_coefs)
-    gain, _ = physics.g2u_gain(
-        rx, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
-    )
+    gain = path_loss_gain(rx, world.gu_pos, params)
     u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_pos)
     return network.Channels(g2u=gain[:, :-1], g2e=gain[:, -1], u2f=u2f, u2e=u2e)
 
@@ -58,10 +62,7 @@ def expected_eavesdropping(
     p_uav = physics.dbm_to_watt(params.uav_power_dbm)
     p_jam = physics.dbm_to_watt(params.jamming_power_dbm)
     noise = physics.dbm_to_watt(params.noise_dbm)
-    shadow = physics.shadowing_db(candidates, world.shadow_freqs, world.shadow_coefs)  # [Q, C]
-    g2e, _ = physics.g2u_gain(
-        candidates, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
-    )
+    g2e = path_loss_gain(candidates, world.gu_pos, params)  # [Q, C]
     u2e = physics.u2u_gain(uav_pos, candidates, 0.0, params.ref_gain_db, params.alpha_u2u)  # [Z, C]
     x = (plan.collected > 0).astype(jnp.float32)
     phi = dec.phi * (plan.sent > 0)[:, None]

@@ -13,15 +13,30 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxdt import physics, spaces
+from jaxdt import physics, rng, spaces
 from jaxdt.config import EnvParams, ScenarioConfig
 from jaxdt.envs import actions, eavesdropper, network
 from jaxdt.envs.environment import Environment
-from jaxdt.envs.world import World, arrival_rate, g2u_shadowing, sample_arrivals, world_for_episode
+from jaxdt.envs.world import (
+    World,
+    arrival_rate,
+    fixed_world,
+    g2u_shadowing,
+    max_arrivals,
+    sample_arrivals,
+    world_for_episode,
+)
 
 INFO_KEYS = (
     "throughput", "eavesdropped", "secure_throughput", "generated", "collected", "delivered",
     "dropped", "queued", "buffered", "penalty_collision", "penalty_speed",
+)  # fmt: skip
+
+
+# ScenarioConfig fields that fix array shapes or code paths (the rest are data in EnvParams)
+STATIC_FIELDS = (
+    "num_gus", "num_uavs", "follower", "ea_rings", "ea_angles", "ea_refine", "shadow_features",
+    "num_hotspots", "observation",
 )  # fmt: skip
 
 
@@ -80,7 +95,18 @@ class SecureUAV(Environment):
 
     @property
     def default_params(self) -> EnvParams:
-        return self.cfg.params()
+        return self.make_params(self.cfg)
+
+    def make_params(self, cfg: ScenarioConfig) -> EnvParams:
+        """Params of a scenario with the same static shape as this env (numeric fields may differ)."""
+        for name in STATIC_FIELDS:
+            if getattr(cfg, name) != getattr(self.cfg, name):
+                raise ValueError(
+                    f"{name}={getattr(cfg, name)!r} differs from this env's {getattr(self.cfg, name)!r}: "
+                    "static fields fix shapes and code paths; build a new env with jaxdt.make instead"
+                )
+        params = cfg.params()
+        return params.replace(world=fixed_world(cfg, params))
 
     # --- spaces ------------------------------------------------------------------------------
     def action_space(self, params: EnvParams | None = None) -> spaces.Dict:
@@ -102,7 +128,7 @@ class SecureUAV(Environment):
         world = world_for_episode(k_world, self.cfg, params)
         bs = bs_position(params)
         # LE-UAVs take off near the BS; the EA-UAV starts somewhere in the middle of the area.
-        uav_pos = eavesdropper.clip_to_area(bs + jax.random.uniform(k_uav, (z, 2)) * 0.1 * params.area_size, params)
+        uav_pos = eavesdropper.clip_to_area(bs + rng.uniform(k_uav, (z, 2)) * 0.1 * params.area_size, params)
         ea_pos = (0.25 + 0.5 * jax.random.uniform(k_ea, (2,))) * params.area_size
         shadow = g2u_shadowing(world, uav_pos)
         _, g2u_db = physics.g2u_gain(
@@ -126,9 +152,11 @@ class SecureUAV(Environment):
         k_f, k_e, k_a = jax.random.split(key, 3)
         q, z = self.cfg.num_gus, self.cfg.num_uavs
         return Exogenous(
-            fading_uav=jax.random.normal(k_f, (q, z, 2)),
-            fading_ea=jax.random.normal(k_e, (q, 2)),
-            arrivals=sample_arrivals(k_a, arrival_rate(state.world, state.time, params), params),
+            fading_uav=rng.normal(k_f, (q, z, 2)),
+            fading_ea=rng.normal(k_e, (q, 2)),
+            arrivals=sample_arrivals(
+                k_a, arrival_rate(state.world, state.time, params), params, max_arrivals(self.cfg)
+            ),
         )
 
     def step_env(self, key: jax.Array, state: EnvState, action: dict, params: EnvParams):

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxdt import physics
+from jaxdt import physics, rng
 from jaxdt.config import EnvParams, ScenarioConfig
 
 
@@ -33,18 +33,27 @@ def sample_world(key: jax.Array, cfg: ScenarioConfig, params: EnvParams) -> Worl
     """Draw a world: GUs uniform in the area, shadowing ~ GP(0, std^2 exp(-r^2/2corr^2)) [I-10]."""
     k_gu, k_w, k_c, k_h = jax.random.split(key, 4)
     q, m, h = cfg.num_gus, cfg.shadow_features, cfg.num_hotspots
-    gu_pos = jax.random.uniform(k_gu, (q, 2)) * params.area_size
-    freqs = jax.random.normal(k_w, (m, 2)) / params.shadow_corr_m
-    coefs = jax.random.normal(k_c, (q, 2 * m)) * (params.shadow_std_db / jnp.sqrt(m))
-    hotspots = jax.random.uniform(k_h, (2, h, 2)) * params.area_size
+    gu_pos = rng.uniform(k_gu, (q, 2)) * params.area_size
+    freqs = rng.normal(k_w, (m, 2)) / params.shadow_corr_m
+    coefs = rng.normal(k_c, (q, 2 * m)) * (params.shadow_std_db / jnp.sqrt(m))
+    hotspots = rng.uniform(k_h, (2, h, 2)) * params.area_size
     return World(gu_pos, freqs, coefs, hotspots)
 
 
+def fixed_world(cfg: ScenarioConfig, params: EnvParams) -> World:
+    """The world of ``cfg.world_seed``, drawn once when the params are built (not per step)."""
+    return sample_world(jax.random.PRNGKey(cfg.world_seed), cfg, params)
+
+
 def world_for_episode(key: jax.Array, cfg: ScenarioConfig, params: EnvParams) -> World:
-    """The per-episode world drawn from ``key``, or the fixed one of ``params.world_seed``."""
-    fixed = sample_world(jax.random.PRNGKey(params.world_seed), cfg, params)
-    fresh = sample_world(key, cfg, params)
-    return jax.tree.map(lambda a, b: jnp.where(params.randomize_world, a, b), fresh, fixed)
+    """A fresh world drawn from ``key`` if ``params.randomize_world``, else ``params.world``.
+
+    ``lax.cond`` skips the draw entirely when params are not batched (the common case); the
+    auto-reset evaluates this every step, so that matters.
+    """
+    return jax.lax.cond(
+        params.randomize_world, lambda: sample_world(key, cfg, params), lambda: params.world
+    )
 
 
 def hotspot_centres(world: World, time: jax.Array, params: EnvParams) -> jax.Array:
@@ -61,9 +70,35 @@ def arrival_rate(world: World, time: jax.Array, params: EnvParams) -> jax.Array:
     return params.base_rate + params.hotspot_rate * bump
 
 
-def sample_arrivals(key: jax.Array, rate: jax.Array, params: EnvParams) -> jax.Array:
+def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Array:
+    """Poisson(rate) draws from uniforms u by inverting the CDF over 0 .. max_count-1.
+
+    jax.random.poisson uses a rejection while-loop; under vmap every env waits for the slowest
+    one, which made arrivals the most expensive part of a step. This is branch-free: the static
+    loop over the support unrolls into one fused elementwise kernel (XLA's CPU cumsum is a
+    quadratic reduce-window, so no cumsum). Exact up to the truncation P(N >= max_count), which
+    ``max_arrivals`` keeps below 1e-12.
+    """
+    pmf = jnp.exp(-rate)
+    cdf = pmf
+    count = (cdf < u).astype(jnp.float32)
+    for k in range(1, max_count):
+        pmf = pmf * rate / k  # pmf(k) = pmf(k-1) rate / k
+        cdf = cdf + pmf
+        count = count + (cdf < u)
+    return count
+
+
+def max_arrivals(cfg: ScenarioConfig) -> int:
+    """A static bound on packets per slot: mean + 8 sd + 10 at the largest possible rate."""
+    peak = cfg.base_rate + cfg.hotspot_rate * cfg.num_hotspots
+    return int(peak + 8.0 * peak**0.5 + 10.0)
+
+
+def sample_arrivals(key: jax.Array, rate: jax.Array, params: EnvParams, max_count: int) -> jax.Array:
     """d_q in (12): Poisson(lambda_q) packets of ``packet_mbit`` each. -> [Q] Mbit."""
-    return jax.random.poisson(key, rate).astype(jnp.float32) * params.packet_mbit
+    u = jax.random.uniform(key, rate.shape)
+    return poisson_inverse_cdf(u, rate, max_count) * params.packet_mbit
 
 
 def g2u_shadowing(world: World, rx_pos: jax.Array) -> jax.Array:
