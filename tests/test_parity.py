@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from functools import cache
+from functools import cache, partial
 
 import jax
 import jax.numpy as jnp
@@ -167,29 +167,68 @@ def exo_dict(exo) -> dict:
 # ----------------------------------------------------------------------------------------------
 
 
+def make_params(env: SecureUAV, cfg: ScenarioConfig):
+    """EnvParams of a scenario that shares the env's static shape (data only: no recompile)."""
+    if hasattr(env, "make_params"):
+        return env.make_params(cfg)
+    return SecureUAV(cfg).default_params
+
+
+def jnp_candidates(ea_pos, params, offsets, rings: int, angles: int):
+    """All candidates JAX may score, built in jnp from the reference's definition [I-12]:
+    the coarse grid [C, 2], then for each coarse candidate its fine ring [A, 2] -> [C + C*A, 2]."""
+    max_step = params.v_max * params.t_fly
+    coarse = jnp.clip(ea_pos + max_step * offsets, 0.0, params.area_size)
+    ang = 2.0 * jnp.pi * jnp.arange(angles) / angles
+    ring = jnp.stack([jnp.cos(ang), jnp.sin(ang)], axis=-1)
+    p = coarse[:, None, :] + (0.5 * max_step / rings) * ring[None, :, :]
+    off = p - ea_pos
+    norm = jnp.sqrt(jnp.sum(off * off, axis=-1, keepdims=True))
+    p = jnp.where(norm > max_step, ea_pos + off * (max_step / jnp.maximum(norm, 1e-9)), p)
+    fine = jnp.clip(p, 0.0, params.area_size).reshape(-1, 2)
+    return jnp.concatenate([coarse, fine], axis=0)
+
+
 @cache
 def compiled(group: str):
+    """One jitted rollout per static group: reset, then STEPS slots of random actions, recording
+    (state, action, exo, new state, SlotOutcome, extras) and, for the best response, JAX's
+    expected E at every candidate (via eavesdropper.expected_eavesdropping, as a black box)."""
     env = SecureUAV(ScenarioConfig(**GROUPS[group]))
     space = env.action_space(env.default_params)
-    transition = jax.jit(env.transition)
-    sample_action = jax.jit(space.sample)
-    sample_exo = jax.jit(env.sample_exogenous)
-    reset = jax.jit(env.reset_env)
+    cfg = env.cfg
+    best_response = cfg.follower == "best_response"
+    offsets = jnp.asarray(ref.polar_offsets(cfg.ea_rings, cfg.ea_angles), jnp.float32)
 
-    @jax.jit
-    def expected_e(state, uav_pos, action, params, candidates):
-        """JAX's expected E(t) at given candidates, via eavesdropper.expected_eavesdropping."""
+    def expected_e(state, uav_pos, action, params):
         dec = actions.decode(action, params)
         bs = bs_position(params)
         ch = eavesdropper.mean_channels(state.world, uav_pos, state.ea_pos, params, bs)
-        plan = network.run_slot(
-            state.queue, state.buffer, dec, ch, jnp.zeros_like(state.queue), params
-        )
-        return eavesdropper.expected_eavesdropping(
-            candidates, state.world, uav_pos, plan, dec, params
-        )
+        zero = jnp.zeros_like(state.queue)
+        plan = network.run_slot(state.queue, state.buffer, dec, ch, zero, params)
+        cands = jnp_candidates(state.ea_pos, params, offsets, cfg.ea_rings, cfg.ea_angles)
+        return eavesdropper.expected_eavesdropping(cands, state.world, uav_pos, plan, dec, params)
 
-    return env, transition, sample_action, sample_exo, reset, expected_e
+    @partial(jax.jit, static_argnums=2)
+    def rollout(key, params, steps):
+        key, k_reset = jax.random.split(key)
+        _, state0 = env.reset_env(k_reset, params)
+
+        def body(state, k):
+            k_a, k_e = jax.random.split(k)
+            action = space.sample(k_a)
+            exo = env.sample_exogenous(k_e, state, params)
+            new_state, outcome, extras = env.transition(state, action, exo, params)
+            rec = {"state": state, "action": action, "exo": exo, "new_state": new_state,
+                   "outcome": outcome, "extras": extras}  # fmt: skip
+            if best_response:
+                rec["expected"] = expected_e(state, new_state.uav_pos, action, params)
+            return new_state, rec
+
+        _, recs = jax.lax.scan(body, state0, jax.random.split(key, steps))
+        return recs
+
+    return env, rollout
 
 
 def _close(a, b, atol) -> bool:
@@ -204,79 +243,78 @@ def _diff(name, step, r, j) -> str:
     return f"step {step}: {name} max|ref-jax|={err:.3g}\n  ref={np.round(r, 6).tolist()}\n  jax={np.round(j, 6).tolist()}"
 
 
-def check_best_response(
-    cfg: dict, s: dict, a: dict, uav_pos, jax_ea, jax_expected, step
-) -> tuple[list, np.ndarray]:
-    """(a) expected-E scores of the candidates match JAX's; (b) JAX's choice is a candidate whose
-    reference score is within tolerance of the reference's best. -> (problems, snapped EA pos)."""
+def check_best_response(cfg: dict, s: dict, a: dict, uav_pos, jax_ea, jax_expected, step):
+    """(a) the reference's expected-E scores of the candidates match JAX's; (b) JAX's choice is
+    a candidate whose reference score is within tolerance of the reference's best.
+    -> (problems, the reference candidate JAX chose, or JAX's position if none)."""
     problems = []
     br = ref.reference_best_response_scores(cfg, s, a, uav_pos)
+    c_count, angles = br["coarse"].shape[0], int(cfg["ea_angles"])
+    b = br["best_coarse"]
+    jax_fine = jax_expected[c_count + b * angles : c_count + (b + 1) * angles]
     ref_expected = np.concatenate([br["coarse_expected"], br["fine_expected"]])
-    if not _close(ref_expected, jax_expected, BR_ATOL):
+    jax_mine = np.concatenate([jax_expected[:c_count], jax_fine])
+    if not _close(ref_expected, jax_mine, BR_ATOL):
         problems.append(
-            _diff("best-response expected E at the candidates", step, ref_expected, jax_expected)
+            _diff("best-response expected E at the candidates", step, ref_expected, jax_mine)
         )
     tol = BR_ATOL + RTOL * abs(br["choice_score"])
-    # the candidate set JAX may legitimately have used: coarse, and (refine) the fine ring
-    # around any coarse candidate that ties with the best one within tolerance
-    members = [br["coarse"]]
-    members_score = [br["coarse_scores"]]
+    # the candidates JAX may legitimately have chosen: coarse, and (refine) the fine ring around
+    # the best coarse one or around any coarse one tied with it within tolerance (float32 argmax)
+    rings = [br["coarse"]]
     if cfg["ea_refine"]:
+        rings.append(br["fine"])
         best = br["coarse_scores"].max()
-        dec, plan = br["dec"], br["plan"]
-        for c, sc in zip(br["coarse"], br["coarse_scores"]):
-            if sc >= best - tol:
-                fine = ref.fine_candidates(cfg, s["ea_pos"], c)
-                members.append(fine)
-                members_score.append(
-                    np.array([ref.candidate_score(cfg, s, uav_pos, dec, plan, p) for p in fine])
-                )
-    members = np.concatenate(members)
-    members_score = np.concatenate(members_score)
+        for i, (c, sc) in enumerate(zip(br["coarse"], br["coarse_scores"])):
+            if i != b and sc >= best - tol:
+                rings.append(ref.fine_candidates(cfg, s["ea_pos"], c))
+    members = np.concatenate(rings)
     dist = np.sqrt(np.sum((members - jax_ea[None, :]) ** 2, axis=1))
     k = int(np.argmin(dist))
     if dist[k] > SNAP_M:
         problems.append(f"step {step}: JAX's EA position {jax_ea.tolist()} is no best-response candidate "
                         f"(nearest {members[k].tolist()} at {dist[k]:.3g} m)")  # fmt: skip
         return problems, jax_ea
-    if members_score[k] < br["choice_score"] - tol:
-        problems.append(f"step {step}: JAX's EA choice {jax_ea.tolist()} scores {members_score[k]:.6g} < "
+    score = ref.candidate_score(cfg, s, uav_pos, br["dec"], br["plan"], members[k])
+    if score < br["choice_score"] - tol:
+        problems.append(f"step {step}: JAX's EA choice {jax_ea.tolist()} scores {score:.6g} < "
                         f"the reference best {br['choice_score']:.6g} at {br['choice'].tolist()}")  # fmt: skip
     return problems, members[k]
 
 
-def run_scenario(group: str, index: int, steps: int = STEPS) -> tuple[list[str], dict]:
-    env, transition, sample_action, sample_exo, reset, expected_e = compiled(group)
+def _at(tree, t: int):
+    return jax.tree.map(lambda x: x[t], tree)
+
+
+@cache
+def records(group: str, index: int) -> tuple[dict, dict]:
+    """(cfg numbers, the JAX rollout's records as NumPy) of one scenario, STEPS slots."""
+    env, rollout = compiled(group)
     cfg = env.cfg.replace(**random_overrides(group, index))
-    params = SecureUAV(cfg).default_params  # data only: the group's compiled env runs them
-    numbers = cfg_numbers(env.cfg, params)
+    params = make_params(env, cfg)
     key = jax.random.PRNGKey(1000 * sum(map(ord, group)) + index)
-    key, k_reset = jax.random.split(key)
-    _, state = reset(k_reset, params)
+    return cfg_numbers(env.cfg, params), jax.device_get(rollout(key, params, STEPS))
+
+
+@cache
+def run_scenario(group: str, index: int) -> tuple[list[str], dict]:
+    """Step the reference through the recorded JAX slots. -> (mismatch reports, branch counts)."""
+    numbers, recs = records(group, index)
+    steps = STEPS
     problems: list[str] = []
-    stats = {
-        "collisions": 0.0,
-        "speeding": 0.0,
-        "dropped": 0.0,
-        "delivered": 0.0,
-        "eavesdropped": 0.0,
-    }
+    stats = dict.fromkeys(("collisions", "speeding", "dropped", "delivered", "eavesdropped"), 0.0)
     for t in range(steps):
-        key, k_a, k_e = jax.random.split(key, 3)
-        action = sample_action(k_a)
-        exo = sample_exo(k_e, state, params)
-        new_state, outcome, extras = transition(state, action, exo, params)
-        s, a, e = state_dict(state), {k: np.asarray(v) for k, v in action.items()}, exo_dict(exo)
-        js = state_dict(new_state)
+        rec = _at(recs, t)
+        # re-sync: the reference starts every slot from the JAX state
+        s, a, e = state_dict(rec["state"]), rec["action"], exo_dict(rec["exo"])
+        js, outcome, extras = state_dict(rec["new_state"]), rec["outcome"], rec["extras"]
         override = None
         if numbers["follower"] == "best_response":
-            uav_pos, _ = ref.fly_le_uavs(
-                numbers, s["uav_pos"], ref.decode_action(numbers, a)["step"]
+            step = ref.decode_action(numbers, a)["step"]
+            uav_pos, _ = ref.fly_le_uavs(numbers, s["uav_pos"], step)
+            p, override = check_best_response(
+                numbers, s, a, uav_pos, js["ea_pos"], rec["expected"], t
             )
-            br = ref.reference_best_response_scores(numbers, s, a, uav_pos)
-            cands = np.concatenate([br["coarse"], br["fine"]]).astype(np.float32)
-            jax_expected = np.asarray(expected_e(state, new_state.uav_pos, action, params, cands))
-            p, override = check_best_response(numbers, s, a, uav_pos, js["ea_pos"], jax_expected, t)
             problems += p
         rs, rx, det = ref.reference_step(numbers, s, a, e, ea_pos_override=override)
         for k, atol in STATE_ATOL.items():
@@ -296,7 +334,6 @@ def run_scenario(group: str, index: int, steps: int = STEPS) -> tuple[list[str],
         stats["speeding"] += rx["penalty_speed"]
         for k in ("dropped", "delivered", "eavesdropped"):
             stats[k] += rx[k]
-        state = new_state  # the next step re-syncs the reference from this JAX state
     return problems, stats
 
 
@@ -310,15 +347,9 @@ def test_step_parity(group, index):
 
 def test_scenarios_exercise_the_model():
     """The random scenarios reach the interesting branches (not only idle slots)."""
-    totals = {
-        "collisions": 0.0,
-        "speeding": 0.0,
-        "dropped": 0.0,
-        "delivered": 0.0,
-        "eavesdropped": 0.0,
-    }
-    for group, index in [("br-coarse", 1), ("big-patrol", 1), ("nearest", 2)]:
-        _, stats = run_scenario(group, index, steps=30)
+    totals = dict.fromkeys(("collisions", "speeding", "dropped", "delivered", "eavesdropped"), 0.0)
+    for group, index in [("br-coarse", 2), ("big-patrol", 0), ("nearest", 2)]:
+        _, stats = run_scenario(group, index)
         for k in totals:
             totals[k] += stats[k]
     assert all(v > 0 for v in totals.values()), totals
@@ -331,26 +362,27 @@ def test_scenarios_exercise_the_model():
 
 def test_follower_step_at_exactly_vmax_is_not_speeding():
     """[I-8]/[I-9]: a move of exactly t_f v_m is allowed by (2b), so a patrolling EA-UAV (which
-    moves by limit_step, at most t_f v_m) must never pay the speeding term of p_e (20)."""
-    env = SecureUAV(ScenarioConfig(num_gus=2, num_uavs=1, follower="patrol"))
-    params = env.default_params.replace(
-        mu1=jnp.float32(0.0), mu2=jnp.float32(1.0), mu_e=jnp.float32(1.0)
-    )
-    _, state = jax.jit(env.reset_env)(jax.random.PRNGKey(0), params)
-    transition = jax.jit(env.transition)
-    action = {"move": jnp.zeros((1, 2)), "mode": jnp.zeros(1, jnp.int32), "next_hop": jnp.zeros(1, jnp.int32),
-              "assoc": jnp.zeros(2, jnp.int32)}  # fmt: skip
-    exo = env.sample_exogenous(jax.random.PRNGKey(1), state, params)
+    moves by limit_step, never more than t_f v_m) must never pay the speeding term of p_e (20).
+
+    Default scenario (2 km area, t_f v_m = 100 m). Fails while the JAX side judges the EA step
+    from float32 positions: at ~1 km coordinates their rounding (~6e-5 m) makes a 100 m step
+    measure up to ~100.00007 m, beyond the 1e-6 relative tolerance of [I-8].
+    """
+    numbers, recs = records("big-patrol", 0)
+    assert numbers["mu1"] == numbers["mu2"] == numbers["mu_e"] == 1.0
     penalised = []
-    for t in range(10):
-        new_state, _, extras = transition(state, action, exo, params)
-        penalty = float(extras["eavesdropped"] - extras["ea_reward"])  # = mu_e p_e = speeding here
-        step = np.asarray(new_state.ea_pos, np.float64) - np.asarray(state.ea_pos, np.float64)
-        if penalty != 0.0:
-            penalised.append((t, float(np.linalg.norm(step)), penalty))
-        state = new_state
+    for t in range(STEPS):
+        new_state = _at(recs["new_state"], t)
+        old = np.asarray(_at(recs["state"], t).ea_pos, np.float64)
+        new = np.asarray(new_state.ea_pos, np.float64)
+        uav = np.asarray(new_state.uav_pos, np.float64)
+        close = float(np.sum(np.sum((uav - new) ** 2, axis=-1) < numbers["d_min"] ** 2))
+        extras = _at(recs["extras"], t)
+        penalty = float(extras["eavesdropped"] - extras["ea_reward"])  # mu_e p_e
+        if abs(penalty - close) > 1e-4:  # p_e = mu_1 #close + mu_2 I(speeding), all mu = 1
+            penalised.append((t, round(float(np.linalg.norm(new - old)), 6), penalty - close))
     assert not penalised, (
-        f"patrol steps of length <= t_f v_m = 100 m penalised as speeding: {penalised}"
+        f"EA patrol steps (slot, length m, speeding penalty) of at most t_f v_m = 100 m: {penalised}"
     )
 
 
@@ -505,10 +537,10 @@ def test_reference_polar_grid_and_arrival_rate_match_jax():
     np.testing.assert_allclose(
         ref.polar_offsets(3, 6), np.asarray(eavesdropper.polar_offsets(3, 6)), atol=1e-6
     )
-    env = SecureUAV(ScenarioConfig(num_gus=9, num_hotspots=3))
-    params = env.default_params
-    _, state = env.reset(jax.random.PRNGKey(3), params)
-    numbers = cfg_numbers(env.cfg, params)
+    numbers, recs = records("br-refine", 1)  # a scenario with 3 hotspots
+    state = _at(recs["state"], 0)
+    env, _ = compiled("br-refine")
+    params = make_params(env, env.cfg.replace(**random_overrides("br-refine", 1)))
     for t in (0.0, 17.0, 50.0):
         expect = ref.arrival_rate(numbers, state_dict(state), t)
         got = np.asarray(jax_arrival_rate(state.world, jnp.float32(t), params))

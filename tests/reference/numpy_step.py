@@ -26,6 +26,9 @@ import math
 import numpy as np
 
 SPEED_TOL = 1e-6  # [I-8]: a requested step counts as speeding above (t_f v_m)^2 (1 + 1e-6)
+# [I-12] (docs/MODEL.md as of commit b44f5de): the EA-UAV predicts the G2U channels WITHOUT the
+# shadowing field (earlier drafts used the true shadowing; flip this to check that reading)
+EA_KNOWS_SHADOWING = False
 UNSAFE_PENALTY = (
     1e9  # [I-12]: a best-response candidate within d_m of a LE-UAV loses to any safe one
 )
@@ -60,35 +63,48 @@ def large_scale_gain_db(d2: float, ref_gain_db: float, alpha: float) -> float:
     return ref_gain_db - alpha * 10.0 * math.log10(d)
 
 
-def rician_power(n0: float, n1: float, k_db: float) -> float:
-    """|h~|^2 (3): h~ = sqrt(K/(1+K)) h_LoS + sqrt(1/(1+K)) h_NLoS, h_LoS = 1, h_NLoS ~ CN(0, 1)."""
+def rician_power(n0, n1, k_db: float):
+    """|h~|^2 (3): h~ = sqrt(K/(1+K)) h_LoS + sqrt(1/(1+K)) h_NLoS, h_LoS = 1, h_NLoS ~ CN(0, 1).
+
+    (n0, n1) are the real and imaginary standard normals of h_NLoS (scalars or arrays)."""
     k = 10.0 ** (k_db / 10.0)
     los = math.sqrt(k / (1.0 + k))
     s = math.sqrt(1.0 / (2.0 * (1.0 + k)))  # per real dimension of the CN(0, 1) NLoS term
-    return (los + s * n0) ** 2 + (s * n1) ** 2
+    return (los + s * np.asarray(n0, dtype=np.float64)) ** 2 + (
+        s * np.asarray(n1, dtype=np.float64)
+    ) ** 2
 
 
-def shadowing_db(state: dict, q: int, rx: np.ndarray) -> float:
-    """S_q(l) [I-10]: sum_m a_qm cos(w_m . l) + b_qm sin(w_m . l), coefs = [a | b]."""
+def shadowing_db(state: dict, rx: np.ndarray) -> np.ndarray:
+    """S_q(l) for every GU q [I-10]: sum_m a_qm cos(w_m . l) + b_qm sin(w_m . l), coefs = [a | b].
+
+    -> [Q] dB."""
     freqs = np.asarray(state["shadow_freqs"], dtype=np.float64)
     coefs = np.asarray(state["shadow_coefs"], dtype=np.float64)
     m = freqs.shape[0]
     phase = freqs[:, 0] * rx[0] + freqs[:, 1] * rx[1]  # w_m . l, [M]
-    return float(np.dot(coefs[q, :m], np.cos(phase)) + np.dot(coefs[q, m:], np.sin(phase)))
+    return coefs[:, :m] @ np.cos(phase) + coefs[:, m:] @ np.sin(phase)
 
 
-def g2u_gain_db(cfg: dict, state: dict, q: int, rx: np.ndarray, fading) -> float:
-    """|h_{q,i}|^2 in dB (3): path loss at the 3-D distance + shadowing + Rician fading.
+def g2u_gains_db(
+    cfg: dict, state: dict, rx: np.ndarray, fading, shadowing: bool = True
+) -> np.ndarray:
+    """|h_{q,i}|^2 in dB (3) of every GU q to a receiver at rx (altitude H): path loss at the 3-D
+    distance + shadowing + Rician fading. -> [Q].
 
-    ``fading`` = (n0, n1) the injected normals, or None for the expected channel E|h~|^2 = 1 [I-12].
+    ``fading`` [Q, 2] the injected normals, or None for the expected channel E|h~|^2 = 1 [I-12];
+    ``shadowing`` False leaves S_q out (the EA-UAV's prediction, [I-12]).
     """
-    k = np.asarray(state["gu_pos"], dtype=np.float64)[q]
-    d2 = (k[0] - rx[0]) ** 2 + (k[1] - rx[1]) ** 2 + cfg["altitude"] ** 2
-    gain = large_scale_gain_db(d2, cfg["ref_gain_db"], cfg["alpha_g2u"]) + shadowing_db(
-        state, q, rx
-    )
-    if fading is not None:
-        gain += 10.0 * math.log10(rician_power(fading[0], fading[1], cfg["rician_k_db"]))
+    gu = np.asarray(state["gu_pos"], dtype=np.float64)
+    shadow = shadowing_db(state, rx) if shadowing else np.zeros(gu.shape[0])
+    gain = np.zeros(gu.shape[0])
+    for q in range(gu.shape[0]):
+        d2 = (gu[q, 0] - rx[0]) ** 2 + (gu[q, 1] - rx[1]) ** 2 + cfg["altitude"] ** 2
+        gain[q] = large_scale_gain_db(d2, cfg["ref_gain_db"], cfg["alpha_g2u"]) + shadow[q]
+        if fading is not None:
+            gain[q] += 10.0 * math.log10(
+                rician_power(fading[q, 0], fading[q, 1], cfg["rician_k_db"])
+            )
     return gain
 
 
@@ -107,19 +123,19 @@ def slot_channels(cfg: dict, state: dict, uav_pos: np.ndarray, ea_pos: np.ndarra
 
     g2u [Q, Z] GU q -> LE-UAV z; g2e [Q] GU q -> EA-UAV; u2f [Z, F] UAV z -> node f (f = 0 the BS,
     f >= 1 UAV f-1; the diagonal z -> z is unused, left 0); u2e [Z] UAV z -> EA-UAV (also the
-    jamming link of (7)). ``exo`` None gives the expected channels (|h~|^2 = 1) [I-12].
+    jamming link of (7)). ``exo`` None gives the EA-UAV's predicted channels [I-12]: expected
+    fading |h~|^2 = 1 and (unless EA_KNOWS_SHADOWING) no shadowing.
     Also g2u_db [Q, Z], the same G2U gains in dB.
     """
     q_count, z_count = cfg["num_gus"], cfg["num_uavs"]
     bs = bs_position(cfg)
+    shadow = exo is not None or EA_KNOWS_SHADOWING
     g2u_db = np.zeros((q_count, z_count))
-    g2e_db = np.zeros(q_count)
-    for q in range(q_count):
-        for z in range(z_count):
-            fad = None if exo is None else np.asarray(exo["fading_uav"], dtype=np.float64)[q, z]
-            g2u_db[q, z] = g2u_gain_db(cfg, state, q, uav_pos[z], fad)
-        fad = None if exo is None else np.asarray(exo["fading_ea"], dtype=np.float64)[q]
-        g2e_db[q] = g2u_gain_db(cfg, state, q, ea_pos, fad)
+    for z in range(z_count):
+        fad = None if exo is None else np.asarray(exo["fading_uav"], dtype=np.float64)[:, z]
+        g2u_db[:, z] = g2u_gains_db(cfg, state, uav_pos[z], fad, shadow)
+    fad = None if exo is None else np.asarray(exo["fading_ea"], dtype=np.float64)
+    g2e_db = g2u_gains_db(cfg, state, ea_pos, fad, shadow)
     u2f_db = np.full((z_count, z_count + 1), -np.inf)
     u2e_db = np.zeros(z_count)
     for z in range(z_count):
@@ -140,12 +156,10 @@ def slot_channels(cfg: dict, state: dict, uav_pos: np.ndarray, ea_pos: np.ndarra
 def eavesdropper_links(
     cfg: dict, state: dict, uav_pos: np.ndarray, ea_pos: np.ndarray, exo
 ) -> dict:
-    """Only the EA-UAV's links (g2e [Q], u2e [Z]) at ``ea_pos``; ``exo`` None = expected fading."""
-    q_count, z_count = cfg["num_gus"], cfg["num_uavs"]
-    g2e_db = np.zeros(q_count)
-    for q in range(q_count):
-        fad = None if exo is None else np.asarray(exo["fading_ea"], dtype=np.float64)[q]
-        g2e_db[q] = g2u_gain_db(cfg, state, q, ea_pos, fad)
+    """Only the EA-UAV's links (g2e [Q], u2e [Z]) at ``ea_pos``; ``exo`` None = its prediction."""
+    z_count = cfg["num_uavs"]
+    fad = None if exo is None else np.asarray(exo["fading_ea"], dtype=np.float64)
+    g2e_db = g2u_gains_db(cfg, state, ea_pos, fad, exo is not None or EA_KNOWS_SHADOWING)
     u2e_db = np.array([los_gain_db(cfg, uav_pos[z], ea_pos, 0.0) for z in range(z_count)])
     return {"g2e": db_to_linear(g2e_db), "u2e": db_to_linear(u2e_db)}
 
@@ -247,14 +261,18 @@ def collision_penalty(cfg: dict, uav_pos: np.ndarray) -> float:
 
 def serving_uav(x: np.ndarray, q: int) -> int:
     """The UAV z with x_{q,z} = 1, or -1 (idle GU)."""
-    hits = np.flatnonzero(x[q] > 0)
-    return int(hits[0]) if hits.size else -1
+    for z in range(x.shape[1]):
+        if x[q, z] > 0:
+            return z
+    return -1
 
 
 def next_hop_node(phi: np.ndarray, z: int) -> int:
     """The node f with phi_{z,f} = 1, or -1 (a jammer)."""
-    hits = np.flatnonzero(phi[z] > 0)
-    return int(hits[0]) if hits.size else -1
+    for f in range(phi.shape[1]):
+        if phi[z, f] > 0:
+            return f
+    return -1
 
 
 def gu_uav_rates(cfg: dict, x: np.ndarray, active_gu: np.ndarray, g2u: np.ndarray) -> np.ndarray:
@@ -556,7 +574,8 @@ def fine_candidates(cfg: dict, ea_pos: np.ndarray, centre: np.ndarray) -> np.nda
 
 
 def expected_plan(cfg: dict, state: dict, uav_pos: np.ndarray, dec: dict) -> dict:
-    """The LE side of the slot as the EA-UAV predicts it: E|h~|^2 = 1, true shadowing [I-12]."""
+    """The LE side of the slot as the EA-UAV predicts it [I-12]: path loss from the known
+    positions, E|h~|^2 = 1, no shadowing (the hidden world is hidden from it too)."""
     ch = slot_channels(cfg, state, uav_pos, uav_pos[0] * 0.0, None)
     return leader_side(cfg, state["queue"], state["buffer"], dec, ch["g2u"], ch["u2f"])
 
