@@ -74,19 +74,19 @@ def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Ar
     """Poisson(rate) draws from uniforms u by inverting the CDF over 0 .. max_count-1.
 
     jax.random.poisson uses a rejection while-loop; under vmap every env waits for the slowest
-    one, which made arrivals the most expensive part of a step. This is branch-free: the static
-    loop over the support unrolls into one fused elementwise kernel (XLA's CPU cumsum is a
-    quadratic reduce-window, so no cumsum). Exact up to the truncation P(N >= max_count), which
-    ``max_arrivals`` keeps below 1e-12.
+    one, which made arrivals the most expensive part of a step. This is branch-free: a fixed-length
+    loop over the support (XLA's CPU cumsum is a quadratic reduce-window, so no cumsum). Exact up
+    to the truncation P(N >= max_count), which ``max_arrivals`` keeps below 1e-12.
     """
-    pmf = jnp.exp(-rate)
-    cdf = pmf
-    count = (cdf < u).astype(jnp.float32)
-    for k in range(1, max_count):
+    def body(k, carry):
+        pmf, cdf, count = carry
         pmf = pmf * rate / k  # pmf(k) = pmf(k-1) rate / k
         cdf = cdf + pmf
-        count = count + (cdf < u)
-    return count
+        return pmf, cdf, count + (cdf < u)
+
+    pmf = jnp.exp(-rate)
+    init = (pmf, pmf, (pmf < u).astype(jnp.float32))
+    return jax.lax.fori_loop(1, max_count, body, init, unroll=8)[2]
 
 
 def max_arrivals(cfg: ScenarioConfig) -> int:

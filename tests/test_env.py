@@ -1,0 +1,371 @@
+"""SecureUAV-v0: API contract, recompilation guards, invariants (hypothesis) and edge cases."""
+
+from __future__ import annotations
+
+import functools
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import jaxdt
+from jaxdt.envs import actions
+from jaxdt.envs.secure_uav import INFO_KEYS
+
+SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@functools.cache
+def compiled(**overrides):
+    """One env + jitted functions per static configuration, shared by all tests."""
+    env, params = jaxdt.make(**overrides)
+    return {
+        "env": env,
+        "params": params,
+        "reset": jax.jit(env.reset),
+        "step": jax.jit(env.step),
+        "transition": jax.jit(env.transition),
+        "exo": jax.jit(env.sample_exogenous),
+        "sample": jax.jit(env.action_space(params).sample),
+    }
+
+
+DEFAULT = {}
+SMALL = {"num_gus": 6, "num_uavs": 2, "episode_length": 5}
+
+
+def _rollout_state(c, key, steps):
+    obs, state = c["reset"](key, c["params"])
+    for _ in range(steps):
+        key, ka, ks = jax.random.split(key, 3)
+        obs, state, *_ = c["step"](ks, state, c["sample"](ka), c["params"])
+    return state
+
+
+# --- API -------------------------------------------------------------------------------------
+
+
+def test_make_reset_step_shapes_and_info_names():
+    c = compiled(**DEFAULT)
+    env, params = c["env"], c["params"]
+    obs, state = c["reset"](jax.random.PRNGKey(0), params)
+    assert obs.shape == env.observation_space(params).shape == (env.obs_size,)
+    action = c["sample"](jax.random.PRNGKey(1))
+    assert bool(env.action_space(params).contains(action))
+    obs, state, reward, terminated, truncated, info = c["step"](jax.random.PRNGKey(2), state, action, params)
+    assert set(INFO_KEYS) <= set(info)
+    for k in INFO_KEYS:
+        assert info[k].shape == () and info[k].dtype == jnp.float32, k
+    assert reward.shape == () and terminated.dtype == jnp.bool_ and truncated.dtype == jnp.bool_
+    chex.assert_tree_all_finite((obs, reward, {k: info[k] for k in INFO_KEYS}))
+
+
+def test_unknown_name_and_field_give_clear_errors():
+    with pytest.raises(ValueError, match="unknown environment"):
+        jaxdt.make("NoSuchEnv-v9")
+    with pytest.raises(ValueError, match="unknown scenario field"):
+        jaxdt.make(num_guss=3)
+    with pytest.raises(ValueError, match=r"jamming_power_dbm=.*allowed"):
+        jaxdt.make(jamming_power_dbm=float("nan"))
+    with pytest.raises(ValueError, match=r"jam_scheme='sometimes'"):
+        jaxdt.make(jam_scheme="sometimes")
+    with pytest.raises(ValueError, match="fixed_jammer"):
+        jaxdt.make(num_uavs=2, fixed_jammer=2)
+    with pytest.raises(ValueError, match="follower_apply"):
+        jaxdt.make(follower="learned")
+
+
+def test_truncation_after_T_slots_and_branch_free_auto_reset():
+    c = compiled(**SMALL)
+    params = c["params"]
+    obs, state = c["reset"](jax.random.PRNGKey(0), params)
+    key = jax.random.PRNGKey(1)
+    for t in range(1, 6):
+        key, ka, ks = jax.random.split(key, 3)
+        obs, state, r, terminated, truncated, info = c["step"](ks, state, c["sample"](ka), params)
+        assert not bool(terminated)
+        assert bool(truncated) == (t == 5)
+    # after the 5th slot the env has reset itself: time 0, fresh queues, empty buffers
+    assert int(state.time) == 0
+    np.testing.assert_allclose(state.queue, params.initial_queue_mbit)
+    np.testing.assert_allclose(state.buffer, 0.0)
+    # the pre-reset observation is kept for bootstrapping
+    assert info["final_observation"].shape == obs.shape
+
+
+def test_gymnax_log_wrapper_runs_on_it():
+    from gymnax.wrappers import LogWrapper
+
+    env, params = jaxdt.make(**SMALL)
+    wrapped = LogWrapper(env)
+    n = 4
+
+    @jax.jit
+    def run(key):
+        obs, state = jax.vmap(wrapped.reset, (0, None))(jax.random.split(key, n), params)
+
+        def body(state, k):
+            ka, ks = jax.random.split(k)
+            a = jax.vmap(env.action_space(params).sample)(jax.random.split(ka, n))
+            obs, state, r, te, tr, info = jax.vmap(wrapped.step, (0, 0, 0, None))(
+                jax.random.split(ks, n), state, a, params
+            )
+            return state, (r, info["returned_episode"], info["returned_episode_returns"])
+
+        return jax.lax.scan(body, state, jax.random.split(key, 12))
+
+    _, (rewards, done, returns) = run(jax.random.PRNGKey(0))
+    assert done.shape == (12, n) and bool(done[4].all()) and bool(done[9].all())
+    # the logged return equals the sum of that episode's rewards
+    np.testing.assert_allclose(returns[4], rewards[:5].sum(0), rtol=1e-5, atol=1e-5)
+
+
+def test_params_are_data_vmapped_scenarios_in_one_compile():
+    c = compiled(**SMALL)
+    env = c["env"]
+    base = c["params"]
+    powers = jnp.array([18.0, 24.0, 30.0])
+    batch = jax.tree.map(lambda x: jnp.broadcast_to(x, (3,) + jnp.shape(x)), base)
+    batch = batch.replace(jamming_power_dbm=powers, jam_scheme=jnp.array([1, 1, 1]))
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    obs, state = jax.vmap(env.reset)(keys, batch)
+    action = jax.vmap(c["sample"])(keys)
+    obs, state, r, *_ , info = jax.vmap(env.step)(keys, state, action, batch)
+    assert r.shape == (3,)
+    chex.assert_tree_all_finite(r)
+
+
+def test_no_recompilation_for_new_keys_params_values_and_rollout_lengths():
+    env, params = jaxdt.make(**SMALL)
+    step = jax.jit(chex.assert_max_traces(env.step, n=1))
+    reset = jax.jit(chex.assert_max_traces(env.reset, n=1))
+    sample = jax.jit(env.action_space(params).sample)
+    for length, power in [(3, 18.0), (7, 30.0), (2, 24.0)]:
+        p = params.replace(jamming_power_dbm=jnp.asarray(power), lam=jnp.asarray(power / 10))
+        key = jax.random.PRNGKey(length)
+        obs, state = reset(key, p)
+        for _ in range(length):
+            key, ka, ks = jax.random.split(key, 3)
+            obs, state, *_ = step(ks, state, sample(ka), p)
+
+
+# --- constraints (1)-(3) for every action of the space, and out-of-range ones -------------
+
+
+def _check_constraints(dec, num_gus, num_uavs):
+    x, phi, jam = np.asarray(dec.x), np.asarray(dec.phi), np.asarray(dec.jam)
+    assert x.shape == (num_gus, num_uavs) and phi.shape == (num_uavs, num_uavs + 1)
+    assert set(np.unique(x)) <= {0.0, 1.0} and set(np.unique(phi)) <= {0.0, 1.0}
+    assert (x.sum(1) <= 1).all()  # (1) each GU at most one UAV
+    assert (phi.sum(1) <= 1).all()  # (1) each UAV at most one next hop
+    for z in range(num_uavs):
+        assert phi[z, z + 1] == 0  # no self-loop: the next hop is in F \ {z}
+        if jam[z]:  # (3) a jamming UAV collects, forwards and receives nothing
+            assert x[:, z].sum() == 0 and phi[z].sum() == 0 and phi[:, z + 1].sum() == 0
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), scheme=st.sampled_from([0, 1, 2]))
+def test_sampled_actions_decode_to_valid_ones(seed, scheme):
+    c = compiled(**DEFAULT)
+    params = c["params"].replace(jam_scheme=jnp.asarray(scheme))
+    action = c["sample"](jax.random.PRNGKey(seed))
+    assert bool(c["env"].action_space(params).contains(action))
+    dec = jax.jit(actions.decode)(action, params)
+    _check_constraints(dec, 30, 3)
+    jam = np.asarray(dec.jam)
+    if scheme == 2:
+        assert jam.sum() == 0
+    if scheme == 1:
+        assert jam.tolist() == [1.0, 0.0, 0.0]
+
+
+@SETTINGS
+@given(
+    move=st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=6, max_size=6),
+    mode=st.lists(st.integers(-5, 5), min_size=3, max_size=3),
+    hop=st.lists(st.integers(-5, 9), min_size=3, max_size=3),
+    assoc=st.lists(st.integers(-3, 9), min_size=30, max_size=30),
+)
+def test_arbitrary_integer_actions_still_decode_to_valid_ones(move, mode, hop, assoc):
+    c = compiled(**DEFAULT)
+    action = {
+        "move": jnp.asarray(move, jnp.float32).reshape(3, 2),
+        "mode": jnp.asarray(mode, jnp.int32),
+        "next_hop": jnp.asarray(hop, jnp.int32),
+        "assoc": jnp.asarray(assoc, jnp.int32),
+    }
+    dec = jax.jit(actions.decode)(action, c["params"])
+    _check_constraints(dec, 30, 3)
+    step = np.linalg.norm(np.asarray(dec.step), axis=1)
+    assert (step <= np.sqrt(2) * 100.0 + 1e-3).all()
+
+
+# --- conservation and rates, per step, from random states ------------------------------------
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), warmup=st.integers(0, 6), lam=st.floats(0.0, 5.0))
+def test_conservation_and_rates_per_step(seed, warmup, lam):
+    c = compiled(**DEFAULT)
+    params = c["params"].replace(lam=jnp.asarray(lam, jnp.float32))
+    key = jax.random.PRNGKey(seed)
+    state = _rollout_state(c, key, warmup)
+    ka, ke = jax.random.split(jax.random.fold_in(key, 7))
+    exo = c["exo"](ke, state, params)
+    new, out, ex = c["transition"](state, c["sample"](ka), exo, params)
+    ex = {k: float(v) for k, v in ex.items()}
+    tol = 1e-4 * (1.0 + float(jnp.sum(state.queue)) + float(jnp.sum(state.buffer)))
+    # data is never created or lost: queues and buffers
+    assert ex["queued"] - float(jnp.sum(state.queue)) == pytest.approx(ex["generated"] - ex["collected"], abs=tol)
+    assert ex["buffered"] - float(jnp.sum(state.buffer)) == pytest.approx(
+        ex["collected"] - ex["delivered"] - ex["dropped"], abs=tol
+    )
+    # relays cancel: what UAVs sent to UAVs is what UAVs received from UAVs
+    to_uavs = float(jnp.sum(out.sent * (1.0 - jax.jit(actions.decode)(c["sample"](ka), params).phi[:, 0])))
+    assert float(jnp.sum(out.relayed_in)) == pytest.approx(to_uavs, abs=tol)
+    # rates finite and >= 0; no negative queue or buffer; buffer cap
+    for name in ("rate_gu", "rate_gu_e", "rate_uu", "rate_uu_e", "collected", "sent", "leak_gu", "leak_uav"):
+        arr = np.asarray(getattr(out, name))
+        assert np.isfinite(arr).all() and (arr >= 0).all(), name
+    assert (np.asarray(new.queue) >= 0).all() and (np.asarray(new.buffer) >= 0).all()
+    assert (np.asarray(new.buffer) <= float(params.uav_buffer_mbit) + 1e-4).all()
+    # intercepted data never exceeds what was transmitted
+    assert ex["eavesdropped"] <= ex["collected"] + float(jnp.sum(out.sent)) + 1e-4
+    # (15) and (18)
+    assert ex["secure_throughput"] == pytest.approx(ex["throughput"] - lam * ex["eavesdropped"], abs=1e-4)
+    assert ex["reward"] == pytest.approx(
+        ex["secure_throughput"] - ex["penalty_collision"] - ex["penalty_speed"], abs=1e-4
+    )
+    # (2b): the flown step never exceeds t_f v_m, and everyone stays inside the area
+    max_step = float(params.v_max * params.t_fly)
+    assert (np.linalg.norm(np.asarray(new.uav_pos - state.uav_pos), axis=1) <= max_step * (1 + 1e-5)).all()
+    assert float(jnp.linalg.norm(new.ea_pos - state.ea_pos)) <= max_step * (1 + 1e-5)
+    for pos in (new.uav_pos, new.ea_pos):
+        assert (np.asarray(pos) >= 0).all() and (np.asarray(pos) <= float(params.area_size)).all()
+
+
+def test_routing_loop_moves_data_but_never_creates_it():
+    """UAV 0 -> UAV 1 and UAV 1 -> UAV 0: buffers swap contents, nothing reaches the BS."""
+    c = compiled(**DEFAULT)
+    params = c["params"]
+    obs, state = c["reset"](jax.random.PRNGKey(3), params)
+    state = state.replace(buffer=jnp.array([5.0, 2.0, 0.0]), queue=jnp.zeros(30))
+    action = {
+        "move": jnp.zeros((3, 2)),
+        "mode": jnp.zeros(3, jnp.int32),
+        "next_hop": jnp.array([1, 1, 0], jnp.int32),  # 0 -> UAV 1, 1 -> UAV 0 (first other), 2 -> BS
+        "assoc": jnp.zeros(30, jnp.int32),
+    }
+    exo = c["exo"](jax.random.PRNGKey(4), state, params).replace(arrivals=jnp.zeros(30))
+    new, out, ex = c["transition"](state, action, exo, params)
+    assert float(ex["delivered"]) == 0.0 and float(ex["dropped"]) == 0.0
+    assert float(jnp.sum(new.buffer)) == pytest.approx(7.0, abs=1e-5)
+    np.testing.assert_allclose(out.relayed_in[:2], out.sent[::-1][1:], rtol=1e-6)
+
+
+def test_fixed_world_is_the_same_every_episode_and_random_world_is_not():
+    c = compiled(**DEFAULT)
+    _, s1 = c["reset"](jax.random.PRNGKey(1), c["params"])
+    _, s2 = c["reset"](jax.random.PRNGKey(2), c["params"])
+    np.testing.assert_array_equal(s1.world.gu_pos, s2.world.gu_pos)
+    random_params = c["params"].replace(randomize_world=jnp.asarray(True))
+    _, s3 = c["reset"](jax.random.PRNGKey(1), random_params)
+    _, s4 = c["reset"](jax.random.PRNGKey(2), random_params)
+    assert not np.allclose(s3.world.gu_pos, s4.world.gu_pos)
+
+
+def test_ideal_observation_adds_true_queues_and_rates():
+    env, params = jaxdt.make(observation="ideal", **SMALL)
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    partial, _ = jaxdt.make(**SMALL)
+    assert obs.shape[0] == partial.obs_size + 2 * 6
+    np.testing.assert_allclose(obs[partial.obs_size : partial.obs_size + 6], state.queue / params.uav_buffer_mbit)
+
+
+# --- edges: no NaN anywhere ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"num_gus": 1, "num_uavs": 1},
+        {"num_gus": 200, "num_uavs": 3},
+        {"num_gus": 12, "num_uavs": 10},
+    ],
+    ids=["1gu-1uav", "200gus", "10uavs"],
+)
+def test_no_nan_at_the_edges(overrides):
+    env, params = jaxdt.make(episode_length=6, **overrides)
+
+    @jax.jit
+    def run(key):
+        obs, state = env.reset(key, params)
+
+        def body(carry, k):
+            obs, state = carry
+            ka, ks = jax.random.split(k)
+            obs, state, r, te, tr, info = env.step(ks, state, env.action_space(params).sample(ka), params)
+            return (obs, state), (obs, r, {k: info[k] for k in INFO_KEYS})
+
+        return jax.lax.scan(body, (obs, state), jax.random.split(key, 8))
+
+    _, outs = run(jax.random.PRNGKey(0))
+    chex.assert_tree_all_finite(outs)
+
+
+@pytest.mark.parametrize("follower", ["best_response", "static", "patrol", "follow_nearest"])
+def test_degenerate_geometry_gu_under_uav_and_ea_on_top_of_uav(follower):
+    env, params = jaxdt.make(num_gus=4, num_uavs=2, follower=follower)
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    world = state.world.replace(gu_pos=state.world.gu_pos.at[0].set(state.uav_pos[0]))
+    state = state.replace(world=world, ea_pos=state.uav_pos[1])
+    action = {
+        "move": jnp.zeros((2, 2)),
+        "mode": jnp.array([0, 1], jnp.int32),
+        "next_hop": jnp.zeros(2, jnp.int32),
+        "assoc": jnp.array([1, 1, 2, 0], jnp.int32),
+    }
+    exo = env.sample_exogenous(jax.random.PRNGKey(1), state, params)
+    new, out, ex = jax.jit(env.transition)(state, action, exo, params)
+    chex.assert_tree_all_finite((new, out, ex))
+    obs = env.get_obs(new, params)
+    chex.assert_tree_all_finite(obs)
+
+
+def test_best_response_moves_towards_the_transmitters():
+    """With one transmitting GU far from the EA-UAV, the best response closes in on it."""
+    env, params = jaxdt.make(num_gus=2, num_uavs=1, follower="best_response")
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    # far enough that the EA-UAV hears the GU at a fraction of the UAV's rate (no saturation)
+    world = state.world.replace(gu_pos=jnp.array([[1800.0, 1800.0], [100.0, 100.0]]))
+    state = state.replace(world=world, ea_pos=jnp.array([300.0, 1800.0]), uav_pos=jnp.array([[1800.0, 1750.0]]),
+                          queue=jnp.array([50.0, 0.0]))
+    action = {"move": jnp.zeros((1, 2)), "mode": jnp.zeros(1, jnp.int32), "next_hop": jnp.zeros(1, jnp.int32),
+              "assoc": jnp.array([1, 0], jnp.int32)}
+    exo = env.sample_exogenous(jax.random.PRNGKey(1), state, params)
+    new, out, ex = jax.jit(env.transition)(state, action, exo, params)
+    before = jnp.linalg.norm(state.ea_pos - world.gu_pos[0])
+    after = jnp.linalg.norm(new.ea_pos - world.gu_pos[0])
+    assert float(before - after) > 50.0  # moved most of its 100 m step towards the source
+    static_env, static_params = jaxdt.make(num_gus=2, num_uavs=1, follower="static")
+    _, _, ex_static = jax.jit(static_env.transition)(state, action, exo, static_params)
+    assert float(ex["eavesdropped"]) > float(ex_static["eavesdropped"])
+
+
+def test_jamming_reduces_eavesdropping():
+    """Same slot, same draws: a second UAV jamming cuts what the EA-UAV intercepts."""
+    env, params = jaxdt.make(num_gus=3, num_uavs=2, follower="static")
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    state = state.replace(ea_pos=state.uav_pos[0] + 30.0, queue=jnp.full(3, 20.0))
+    base = {"move": jnp.zeros((2, 2)), "next_hop": jnp.zeros(2, jnp.int32), "assoc": jnp.array([1, 1, 0], jnp.int32)}
+    exo = env.sample_exogenous(jax.random.PRNGKey(1), state, params)
+    tr = jax.jit(env.transition)
+    _, _, quiet = tr(state, {**base, "mode": jnp.array([0, 0], jnp.int32)}, exo, params)
+    _, _, jammed = tr(state, {**base, "mode": jnp.array([0, 1], jnp.int32)}, exo, params)
+    assert float(jammed["eavesdropped"]) < 0.5 * float(quiet["eavesdropped"])
+    assert float(jammed["collected"]) == pytest.approx(float(quiet["collected"]), rel=1e-5)
