@@ -1,0 +1,179 @@
+"""Environment stepping throughput: jitted lax.scan rollouts vs a NumPy env stepped one at a time.
+
+    python benchmarks/env_throughput.py            # full run (a few minutes on 2 cores)
+    python benchmarks/env_throughput.py --quick    # CI-sized smoke run
+
+Measures, in one run on the same machine:
+  * steps/s of ``jit(scan(vmap(env.step)))`` with random valid actions at paper scale, for batches
+    1 .. 16384, on 1 XLA CPU device and with the batch sharded over 2 host devices;
+  * the NumPy reference (``tests/reference/numpy_fast.py``: the same step, vectorised over GUs and
+    UAVs, one env at a time, the way a Gymnasium env is stepped) -> the speed-up ratio;
+  * steps/s for each follower kind, and the cost vs number of GUs (10-200) and UAVs (1-10).
+Writes ``benchmarks/results/env_throughput.json`` and ``.png``.
+"""
+
+from __future__ import annotations
+
+import os
+
+# XLA's CPU backend runs one fused loop per device on one core: 2 host devices use both cores.
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import pathlib  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
+
+import jaxdt  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results"
+
+
+def make_rollout(env, params, num_envs: int, num_steps: int):
+    space = env.action_space(params)
+
+    def rollout(keys):
+        """keys: [num_envs] -> total reward (forces the whole rollout to run)."""
+        obs, state = jax.vmap(env.reset, (0, None))(keys, params)
+
+        def body(carry, _):
+            state, keys = carry
+            split = jax.vmap(lambda k: jax.random.split(k, 3))(keys)
+            action = jax.vmap(space.sample)(split[:, 1])
+            obs, state, reward, *_ = jax.vmap(env.step, (0, 0, 0, None))(split[:, 2], state, action, params)
+            return (state, split[:, 0]), reward
+
+        _, rewards = jax.lax.scan(body, (state, keys), None, length=num_steps)
+        return rewards.sum()
+
+    return jax.jit(rollout)
+
+
+def time_jax(env, params, num_envs: int, num_steps: int, devices, repeats: int = 3) -> float:
+    """Best-of-``repeats`` env steps/s, compile excluded, batch sharded over ``devices``."""
+    mesh = Mesh(np.array(devices), ("batch",))
+    shardable = num_envs % len(devices) == 0
+    keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+    keys = jax.device_put(keys, NamedSharding(mesh, PartitionSpec("batch")) if shardable else devices[0])
+    n = num_envs
+    fn = make_rollout(env, params, n, num_steps)
+    fn(keys).block_until_ready()  # compile
+    best = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn(keys).block_until_ready()
+        best = min(best, time.perf_counter() - t)
+    return n * num_steps / best
+
+
+def time_numpy(cfg, num_steps: int) -> float | None:
+    """steps/s of the vectorised NumPy step, one env at a time."""
+    sys.path.insert(0, str(ROOT))
+    try:
+        from tests.reference import numpy_fast
+    except ImportError:
+        return None
+    env = numpy_fast.NumpyEnv(cfg, seed=0)
+    env.reset()
+    rng = np.random.default_rng(0)
+    env.step(env.sample_action(rng))
+    t = time.perf_counter()
+    for _ in range(num_steps):
+        env.step(env.sample_action(rng))
+    return num_steps / (time.perf_counter() - t)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes (CI smoke run)")
+    ap.add_argument("--out", default=str(OUT))
+    args = ap.parse_args(argv)
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    devices = jax.devices()
+    one, all_devs = devices[:1], devices
+    steps = 20 if args.quick else 100
+    batches = [1, 64, 1024] if args.quick else [1, 64, 1024, 4096, 16384]
+    env, params = jaxdt.make("SecureUAV-v0")
+    res: dict = {
+        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "devices": len(devices)},
+        "versions": {"jax": jax.__version__, "jaxdt": jaxdt.__version__},
+        "command": "python benchmarks/env_throughput.py" + (" --quick" if args.quick else ""),
+        "steps_per_rollout": steps,
+    }
+
+    print(f"devices: {devices}")
+    res["batch"] = {"sizes": batches, "one_device": [], "sharded": []}
+    for b in batches:
+        s1 = time_jax(env, params, b, steps, one)
+        s2 = time_jax(env, params, b, steps, all_devs) if len(all_devs) > 1 and b >= len(all_devs) else s1
+        res["batch"]["one_device"].append(s1)
+        res["batch"]["sharded"].append(s2)
+        print(f"batch {b:6d}: {s1:12,.0f} steps/s on 1 device, {s2:12,.0f} on {len(all_devs)} devices")
+    best = max(res["batch"]["sharded"] + res["batch"]["one_device"])
+    res["best_steps_per_s"] = best
+    res["sharding_speedup_at_largest_batch"] = res["batch"]["sharded"][-1] / res["batch"]["one_device"][-1]
+
+    np_rate = time_numpy(env.cfg, 200 if args.quick else 1000)
+    res["numpy_steps_per_s"] = np_rate
+    res["speedup_vs_numpy"] = best / np_rate if np_rate else None
+    if np_rate:
+        print(f"numpy reference: {np_rate:,.0f} steps/s -> jaxdt is {best / np_rate:,.1f}x faster")
+
+    big = batches[-1]
+    res["followers"] = {}
+    for kind in ("best_response", "static", "patrol", "follow_nearest"):
+        e, p = jaxdt.make("SecureUAV-v0", follower=kind)
+        res["followers"][kind] = time_jax(e, p, big, steps, all_devs)
+        print(f"follower {kind:15s}: {res['followers'][kind]:12,.0f} steps/s (batch {big})")
+
+    res["num_gus"] = {"values": [10, 50, 100, 200] if not args.quick else [10, 50], "steps_per_s": []}
+    for q in res["num_gus"]["values"]:
+        e, p = jaxdt.make("SecureUAV-v0", num_gus=q)
+        res["num_gus"]["steps_per_s"].append(time_jax(e, p, big, steps, all_devs))
+        print(f"num_gus {q:4d}: {res['num_gus']['steps_per_s'][-1]:12,.0f} steps/s")
+    res["num_uavs"] = {"values": [1, 3, 5, 10] if not args.quick else [1, 3], "steps_per_s": []}
+    for z in res["num_uavs"]["values"]:
+        e, p = jaxdt.make("SecureUAV-v0", num_uavs=z)
+        res["num_uavs"]["steps_per_s"].append(time_jax(e, p, big, steps, all_devs))
+        print(f"num_uavs {z:3d}: {res['num_uavs']['steps_per_s'][-1]:12,.0f} steps/s")
+
+    name = "env_throughput_quick" if args.quick else "env_throughput"
+    (out / f"{name}.json").write_text(json.dumps(res, indent=2))
+    plot(res, out / f"{name}.png")
+    print(f"wrote {out / name}.json and .png")
+    return res
+
+
+def plot(res: dict, path: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(14, 4))
+    b = res["batch"]
+    ax[0].loglog(b["sizes"], b["one_device"], "o-", label="jaxdt, 1 device")
+    ax[0].loglog(b["sizes"], b["sharded"], "s-", label=f"jaxdt, {res['machine']['devices']} devices")
+    if res.get("numpy_steps_per_s"):
+        ax[0].axhline(res["numpy_steps_per_s"], color="k", ls="--", label="NumPy, one env at a time")
+    ax[0].set(xlabel="parallel envs", ylabel="env steps / s", title="SecureUAV-v0 throughput")
+    ax[0].legend()
+    ax[1].plot(res["num_gus"]["values"], res["num_gus"]["steps_per_s"], "o-")
+    ax[1].set(xlabel="number of GUs", ylabel="env steps / s", title="cost vs GUs (3 UAVs)")
+    ax[2].plot(res["num_uavs"]["values"], res["num_uavs"]["steps_per_s"], "o-")
+    ax[2].set(xlabel="number of LE-UAVs", ylabel="env steps / s", title="cost vs UAVs (30 GUs)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
