@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from flax import struct
 from gymnax.environments import environment as genv
-from gymnax.environments import spaces as gspaces
 
+from jaxdt import spaces
 from jaxdt.rl.networks import init_actor_critic
 from jaxdt.rl.ppo import PPOConfig, compute_gae, make_actor_critic, make_train
 
@@ -192,12 +192,14 @@ class BanditParams(genv.EnvParams):
 
 
 class TruncatedBandit(genv.Environment):
-    """Constant observation, 3 actions, env reward 1 + action, never terminates, truncated at 5.
+    """A hybrid-action bandit: constant observation, never terminates, truncated at 5 steps.
 
-    info: ``penalty`` = -3 for action 1, ``took_2`` and ``action`` for logging. With the bonus
-    (coef 1 on ``penalty``) and action 2 masked, the best training action is 0 (reward 1 per
-    step), whose value under a correct truncation bootstrap is 1 / (1 - gamma) = 10 at
-    gamma 0.9; a learner that treated the time limit as an end would find about 2.6.
+    Actions are a ``jaxdt.spaces.Dict``: ``choice`` in {0, 1, 2} sets the env reward 1 + choice;
+    ``nudge`` (Box) and ``hops`` (MultiDiscrete) are carried but ignored. info: ``penalty`` = -3
+    for choice 1, ``took_2`` and ``choice`` for logging. With the bonus (coef 1 on ``penalty``)
+    and choice 2 masked, the best training action is 0 (reward 1 per step), whose value under a
+    correct truncation bootstrap is 1 / (1 - gamma) = 10 at gamma 0.9; a learner that treated
+    the time limit as an end would find about 2.6.
     """
 
     @property
@@ -205,20 +207,36 @@ class TruncatedBandit(genv.Environment):
         return BanditParams()
 
     def step_env(self, key, state, action, params):
+        choice = action["choice"]
         state = BanditState(time=state.time + 1)
         info = {
-            "penalty": jnp.where(action == 1, -3.0, 0.0),
-            "took_2": (action == 2).astype(jnp.float32),
-            "action": action.astype(jnp.float32),
+            "penalty": jnp.where(choice == 1, -3.0, 0.0),
+            "took_2": (choice == 2).astype(jnp.float32),
+            "choice": choice.astype(jnp.float32),
+            "nudge_in_box": jnp.all(jnp.abs(action["nudge"]) <= 1.0).astype(jnp.float32),
         }
-        reward = 1.0 + action.astype(jnp.float32)
+        reward = 1.0 + choice.astype(jnp.float32)
         return jnp.ones(1), state, reward, jnp.array(False), info
 
     def reset_env(self, key, params):
         return jnp.ones(1), BanditState(time=0)
 
     def action_space(self, params=None):
-        return gspaces.Discrete(3)
+        return spaces.Dict(
+            {
+                "choice": spaces.Discrete(3),
+                "nudge": spaces.Box(-1.0, 1.0, (2,)),
+                "hops": spaces.MultiDiscrete([2, 3]),
+            }
+        )
+
+
+def test_unknown_info_keys_fail_when_building():
+    env, env_params = gymnax.make("CartPole-v1")
+    with pytest.raises(ValueError, match="secure_throughput"):
+        make_train(PPOConfig(log_info_keys=("secure_throughput",)), env, env_params)
+    with pytest.raises(ValueError, match="mismatch"):
+        make_train(PPOConfig(bonus_info_key="mismatch", bonus_coef=0.1), env, env_params)
 
 
 @pytest.mark.timeout(180)
@@ -236,16 +254,20 @@ def test_bonus_logging_masks_and_truncation_bootstrap(capfd):
         ent_coef=0.0,
         bonus_info_key="penalty",
         bonus_coef=1.0,
-        log_info_keys=("took_2", "action"),
+        log_info_keys=("took_2", "choice", "nudge_in_box"),
         log_every=50,
     )
     train = make_train(
-        cfg, env, env_params, action_mask_fn=lambda state, params: jnp.array([True, True, False])
+        cfg,
+        env,
+        env_params,
+        action_mask_fn=lambda state, params: {"choice": jnp.array([True, True, False])},
     )
     out = jax.jit(jax.vmap(train))(jax.random.split(jax.random.PRNGKey(0), 2))
     m = jax.tree.map(np.asarray, out["metrics"])
     assert m["took_2"].shape == (2, cfg.num_updates) and (m["took_2"] == 0).all()  # masked
-    assert (m["action"][:, -10:].mean(1) < 0.05).all(), m["action"][:, -10:]  # bonus avoids 1
+    assert (m["choice"][:, -10:].mean(1) < 0.05).all(), m["choice"][:, -10:]  # bonus avoids 1
+    assert (m["nudge_in_box"] == 1).all()  # the squashed Box component stays in bounds
     np.testing.assert_allclose(m["episode_length"][:, -1], 5.0)
     # Episode returns are of the env's reward (1 + action), not of the shaped one.
     assert (np.abs(final_return(m) - 5.0) < 0.3).all(), final_return(m)

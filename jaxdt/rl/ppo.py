@@ -321,8 +321,16 @@ def make_train(
         action = env.action_space(env_params).sample(key)
         return env.step(key, state, action, env_params)[-1]
 
-    # Whether the env reports the pre-reset observation decides the truncation bootstrap.
-    has_final_obs = "final_observation" in jax.eval_shape(probe_info, jax.random.PRNGKey(0))
+    # The info dict's keys, from shapes only: whether the env reports the pre-reset observation
+    # decides the truncation bootstrap; missing logged or bonus keys fail here, not mid-trace.
+    info_keys = set(jax.eval_shape(probe_info, jax.random.PRNGKey(0)))
+    has_final_obs = "final_observation" in info_keys
+    wanted = set(config.log_info_keys) | ({config.bonus_info_key} - {None})
+    if wanted - info_keys:
+        raise ValueError(
+            f"info keys {sorted(wanted - info_keys)} (log_info_keys / bonus_info_key) are not in "
+            f"the env's info {sorted(info_keys)}"
+        )
 
     def training_reward(reward, info):
         reward = reward.astype(jnp.float32)
@@ -348,9 +356,6 @@ def make_train(
             env_params,
         )
         obs = obs.astype(jnp.float32)
-        missing = [k for k in config.log_info_keys if k not in info]
-        if missing:
-            raise ValueError(f"log_info_keys {missing} are not in the env's info {sorted(info)}")
 
         done = jnp.logical_or(terminated, truncated)
         ep = runner.episodes
