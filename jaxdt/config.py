@@ -186,6 +186,7 @@ class EnvParams:
     world_seed: jnp.ndarray
     follower_params: Any = None  # parameters of a learned follower policy
     world: Any = None  # the fixed hidden world (a jaxdt.envs.world.World), set by the env
+    twin: Any = None  # the digital twin's models (jaxdt.envs.twin.TwinModel), twin env only
 
 
 # --- validation rules: each raises ValueError naming the field, the value and the range ------

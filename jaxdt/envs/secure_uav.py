@@ -154,30 +154,19 @@ class SecureUAV(Environment):
         return Exogenous(
             fading_uav=rng.normal(k_f, (q, z, 2)),
             fading_ea=rng.normal(k_e, (q, 2)),
-            arrivals=sample_arrivals(
-                k_a, arrival_rate(state.world, state.time, params), params, max_arrivals(self.cfg)
-            ),
+            arrivals=sample_arrivals(k_a, self.arrival_rate(state, params), params, max_arrivals(self.cfg)),
         )
 
-    def step_env(self, key: jax.Array, state: EnvState, action: dict, params: EnvParams):
-        exo = self.sample_exogenous(key, state, params)
-        new_state, out, extras = self.transition(state, action, exo, params)
-        info = {k: extras[k] for k in INFO_KEYS}
-        info["ea_reward"] = extras["ea_reward"]
-        obs = self.get_obs(new_state, params)
-        return obs, new_state, extras["reward"], jnp.asarray(False), info
+    # --- hooks: what the twin replaces by its models -------------------------------------------
+    def arrival_rate(self, state: EnvState, params: EnvParams) -> jax.Array:
+        """lambda_q(t) [Q], mean packets per slot (the twin: its demand posterior)."""
+        return arrival_rate(state.world, state.time, params)
 
-    def transition(self, state: EnvState, action: dict, exo: Exogenous, params: EnvParams):
-        """The deterministic slot given its random draws. -> (state', SlotOutcome, scalars dict)."""
-        dec = actions.decode(action, params)
-        bs = bs_position(params)
-        max_step = params.v_max * params.t_fly
-        # flying sub-slot: (2); moves beyond t_f v_m are clipped to it and penalised by r_v
-        norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
-        step = dec.step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9))
-        uav_pos = eavesdropper.clip_to_area(state.uav_pos + step, params)
-        ea_pos = self.follow(state, uav_pos, dec, params, bs)
-        # channels of this slot
+    def channels(self, state: EnvState, uav_pos, ea_pos, exo: Exogenous, params: EnvParams):
+        """The slot's channels at the new positions. -> (Channels, g2u_db [Q, Z] measured, mismatch []).
+
+        Real env: path loss + hidden shadowing + Rician fading (3); the twin: its channel map.
+        """
         rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
         shadow = g2u_shadowing(state.world, rx)
         fading = jnp.concatenate(
@@ -190,8 +179,30 @@ class SecureUAV(Environment):
         gain, gain_db = physics.g2u_gain(
             rx, state.world.gu_pos, shadow, fading, params.altitude, params.ref_gain_db, params.alpha_g2u
         )
-        u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs)
+        u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_position(params))
         ch = network.Channels(g2u=gain[:, :-1], g2e=gain[:, -1], u2f=u2f, u2e=u2e)
+        return ch, gain_db[:, :-1], jnp.zeros(())
+
+    def step_env(self, key: jax.Array, state: EnvState, action: dict, params: EnvParams):
+        exo = self.sample_exogenous(key, state, params)
+        new_state, out, extras = self.transition(state, action, exo, params)
+        info = {k: extras[k] for k in INFO_KEYS}
+        info["ea_reward"] = extras["ea_reward"]
+        info["mismatch"] = extras["mismatch"]
+        obs = self.get_obs(new_state, params)
+        return obs, new_state, extras["reward"], jnp.asarray(False), info
+
+    def transition(self, state: EnvState, action: dict, exo: Exogenous, params: EnvParams):
+        """The deterministic slot given its random draws. -> (state', SlotOutcome, scalars dict)."""
+        dec = actions.decode(action, params)
+        bs = bs_position(params)
+        max_step = params.v_max * params.t_fly
+        # flying sub-slot: (2); moves beyond t_f v_m are clipped to it and penalised by r_v
+        norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
+        step = dec.step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9))
+        uav_pos = eavesdropper.clip_to_area(state.uav_pos + step, params)
+        ea_pos, ea_mismatch = self.follow(state, uav_pos, dec, params, bs)
+        ch, g2u_db, ch_mismatch = self.channels(state, uav_pos, ea_pos, exo, params)
         out = network.run_slot(state.queue, state.buffer, dec, ch, exo.arrivals, params)
         # penalties and reward (18); the follower's reward (19)
         r_f = physics.collision_penalty(uav_pos, params.d_min)
@@ -207,7 +218,7 @@ class SecureUAV(Environment):
             queue=out.queue,
             buffer=out.buffer,
             world=state.world,
-            g2u_db=gain_db[:, :-1],
+            g2u_db=g2u_db,
             rate_gu_e=out.rate_gu_e,
             rate_uu_e=out.rate_uu_e,
         )
@@ -225,26 +236,30 @@ class SecureUAV(Environment):
             "penalty_speed": r_v,
             "reward": reward,
             "ea_reward": physics.follower_reward(out.eavesdropped, p_e, params.mu_e),
+            # c(x^(t)|f_t) of (26) at the states this step used; 0 in the real env (RPPO, (27))
+            "mismatch": ch_mismatch + ea_mismatch,
         }
         return new_state, out, extras
 
-    def follow(self, state: EnvState, uav_pos, dec: actions.Decoded, params: EnvParams, bs) -> jax.Array:
-        """The EA-UAV's move after the leaders committed theirs. -> [2]."""
+    def follow(self, state: EnvState, uav_pos, dec: actions.Decoded, params: EnvParams, bs):
+        """The EA-UAV's move after the leaders committed theirs. -> (position [2], mismatch [])."""
+        zero = jnp.zeros(())
         kind = self.cfg.follower
         if kind == "best_response":
-            return eavesdropper.best_response(
+            pos = eavesdropper.best_response(
                 self.cfg, state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs
             )
+            return pos, zero
         if kind == "static":
-            return state.ea_pos
+            return state.ea_pos, zero
         if kind == "patrol":
-            return eavesdropper.patrol(state.ea_pos, state.time, params)
+            return eavesdropper.patrol(state.ea_pos, state.time, params), zero
         if kind == "follow_nearest":
-            return eavesdropper.follow_nearest(state.ea_pos, uav_pos, params)
+            return eavesdropper.follow_nearest(state.ea_pos, uav_pos, params), zero
         obs = eavesdropper.follower_observation(
             uav_pos, state.ea_pos, state.rate_gu_e, state.rate_uu_e, state.time, params
         )
-        return eavesdropper.learned(self.follower_apply, params.follower_params, obs, state.ea_pos, params)
+        return eavesdropper.learned(self.follower_apply, params.follower_params, obs, state.ea_pos, params), zero
 
     # --- observation ---------------------------------------------------------------------------
     def get_obs(self, state: EnvState, params: EnvParams) -> jax.Array:
@@ -270,7 +285,7 @@ class SecureUAV(Environment):
             jnp.reshape(state.time / params.max_steps_in_episode, (1,)),
         ]
         if self.cfg.observation == "ideal":
-            rate = arrival_rate(state.world, state.time, params) * params.packet_mbit
+            rate = self.arrival_rate(state, params) * params.packet_mbit
             parts += [state.queue / params.uav_buffer_mbit, rate / params.rate_scale]
         return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
 

@@ -1,0 +1,89 @@
+"""The digital twin environment: the real env's API and network step, with modelled inputs.
+
+``TwinUAV`` subclasses ``SecureUAV`` and replaces only its three hooks:
+  channels     -> the channel map's posterior mean at the UAVs' and the EA-UAV's positions
+                  (geometry-only LoS links are known exactly);
+  follow       -> the EA-UAV's motion model (posterior mean displacement, speed-limited);
+  arrival_rate -> the demand posterior's mean rate.
+Everything else, (4)-(18) included, is ``jaxdt.envs.network.run_slot``, shared with the real env.
+Each step reports the model mismatch c(x^(t)|f_t) (26), the GP predictive variance at the states
+the step used, as ``info["mismatch"]`` for RPPO (27). The models live in ``params.twin``: a new
+twin (new buffer, new fit) is new data, not a new compile.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxdt import physics
+from jaxdt.config import EnvParams, ScenarioConfig
+from jaxdt.envs import eavesdropper, network
+from jaxdt.envs.secure_uav import EnvState, Exogenous, SecureUAV, bs_position
+from jaxdt.twin import models
+
+
+@struct.dataclass
+class TwinModel:
+    """The twin's models (see jaxdt.twin.models); weights of the mismatch terms."""
+
+    channel: models.ChannelMap
+    motion: models.MotionModel
+    demand: models.DemandPosterior
+    channel_weight: jax.Array = 1.0
+    motion_weight: jax.Array = 1.0
+
+
+class TwinUAV(SecureUAV):
+    """SecureUAV with the hidden world replaced by the twin's models.
+
+    sample_channels: draw each gain from its marginal posterior N(mean, var * y_std_q^2) (dB),
+    using the step's injected normals; default False = the posterior mean.
+    """
+
+    def __init__(self, cfg: ScenarioConfig | None = None, sample_channels: bool = False):
+        super().__init__(cfg)
+        self.sample_channels = sample_channels
+
+    def __hash__(self) -> int:
+        return hash((type(self), self.cfg, self.sample_channels))
+
+    def __eq__(self, other) -> bool:
+        return type(self) is type(other) and (self.cfg, self.sample_channels) == (other.cfg, other.sample_channels)
+
+    @property
+    def name(self) -> str:
+        return "SecureUAV-Twin-v0"
+
+    def make_params(self, cfg: ScenarioConfig, twin: TwinModel | None = None) -> EnvParams:
+        """Params with the twin's models; the real world is blanked so nothing hidden leaks in."""
+        params = super().make_params(cfg)
+        blank = jax.tree.map(jnp.zeros_like, params.world)
+        return params.replace(world=blank, twin=twin)
+
+    @property
+    def default_params(self) -> EnvParams:
+        return self.make_params(self.cfg)
+
+    # --- hooks --------------------------------------------------------------------------------
+    def arrival_rate(self, state: EnvState, params: EnvParams) -> jax.Array:
+        return params.twin.demand.mean
+
+    def channels(self, state: EnvState, uav_pos, ea_pos, exo: Exogenous, params: EnvParams):
+        rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
+        gain_db, var = models.query_channel(params.twin.channel, rx)  # [Q, Z+1], [Z+1]
+        if self.sample_channels:
+            normals = jnp.concatenate([exo.fading_uav[..., 0], exo.fading_ea[:, :1]], axis=1)  # [Q, Z+1]
+            sd = jnp.sqrt(var)[None, :] * params.twin.channel.y_std[:, None]
+            gain_db = gain_db + sd * normals
+        gain = physics.db_to_linear(gain_db)
+        u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_position(params))
+        ch = network.Channels(g2u=gain[:, :-1], g2e=gain[:, -1], u2f=u2f, u2e=u2e)
+        # mismatch where the UAVs measure: mean over the LE-UAVs of the channel GP's variance
+        return ch, gain_db[:, :-1], params.twin.channel_weight * jnp.mean(var[:-1])
+
+    def follow(self, state: EnvState, uav_pos, dec, params: EnvParams, bs):
+        disp, var = models.predict_motion(params.twin.motion, state.ea_pos, uav_pos, params.area_size)
+        pos = eavesdropper.limit_step(state.ea_pos, state.ea_pos + disp, params)
+        return pos, params.twin.motion_weight * var
