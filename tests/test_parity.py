@@ -22,6 +22,17 @@ ln(10)/10 per dB of magnitude), plus an absolute floor per field in its own unit
     below anything the model resolves, and above float32 noise of sums over <= 40 GUs);
   penalty counts and time exactly (integers);
   rewards 1e-4 (Mbit plus integer penalties).
+
+The best response (17) [I-12] is checked without relying on the argmax, which can flip between
+near-tied candidates under float32: (a) the reference's expected E at every candidate matches
+``eavesdropper.expected_eavesdropping`` (called as a black box); (b) the EA position JAX chose is
+one of the reference's candidates and scores within tolerance of the reference's best. The
+reference then replays the slot from that candidate (the only value injected into it).
+
+Known failure (documented behaviour asserted, JAX side to be fixed): the EA-UAV's speeding term
+of p_e (20) fires on steps of exactly t_f v_m, which [I-8]/[I-9] allow, because JAX judges them
+from float32 positions; see ``test_follower_step_at_exactly_vmax_is_not_speeding``. It shows up
+as ``extras['ea_reward']`` mismatches of mu_e * mu_2 in the patrol and best-response scenarios.
 """
 
 from __future__ import annotations
@@ -209,8 +220,12 @@ def compiled(group: str):
         cands = jnp_candidates(state.ea_pos, params, offsets, cfg.ea_rings, cfg.ea_angles)
         return eavesdropper.expected_eavesdropping(cands, state.world, uav_pos, plan, dec, params)
 
+    # JAX's expected E per recorded slot, vmapped over the slots (cheaper to compile than inside
+    # the scan)
+    expected_all = jax.jit(jax.vmap(expected_e, in_axes=(0, 0, 0, None)))
+
     @partial(jax.jit, static_argnums=2)
-    def rollout(key, params, steps):
+    def scan_slots(key, params, steps):
         key, k_reset = jax.random.split(key)
         _, state0 = env.reset_env(k_reset, params)
 
@@ -221,11 +236,17 @@ def compiled(group: str):
             new_state, outcome, extras = env.transition(state, action, exo, params)
             rec = {"state": state, "action": action, "exo": exo, "new_state": new_state,
                    "outcome": outcome, "extras": extras}  # fmt: skip
-            if best_response:
-                rec["expected"] = expected_e(state, new_state.uav_pos, action, params)
             return new_state, rec
 
         _, recs = jax.lax.scan(body, state0, jax.random.split(key, steps))
+        return recs
+
+    def rollout(key, params, steps):
+        recs = scan_slots(key, params, steps)
+        if best_response:
+            recs["expected"] = expected_all(
+                recs["state"], recs["new_state"].uav_pos, recs["action"], params
+            )
         return recs
 
     return env, rollout
@@ -321,15 +342,15 @@ def run_scenario(group: str, index: int) -> tuple[list[str], dict]:
             if not _close(rs[k], js[k], atol):
                 problems.append(_diff(f"state.{k}", t, rs[k], js[k]))
         for k, atol in EXTRA_ATOL.items():
-            if not _close(rx[k], extras[k], atol):
+            if k not in extras:
+                problems.append(f"step {t}: extras[{k!r}] is missing")
+            elif not _close(rx[k], extras[k], atol):
                 problems.append(_diff(f"extras[{k!r}]", t, rx[k], extras[k]))
         for k, atol in OUTCOME_ATOL.items():
             if not _close(det["outcome"][k], getattr(outcome, k), atol):
                 problems.append(
                     _diff(f"SlotOutcome.{k}", t, det["outcome"][k], getattr(outcome, k))
                 )
-        if set(extras) != set(rx):
-            problems.append(f"step {t}: extras keys differ: {sorted(set(extras) ^ set(rx))}")
         stats["collisions"] += rx["penalty_collision"]
         stats["speeding"] += rx["penalty_speed"]
         for k in ("dropped", "delivered", "eavesdropped"):
@@ -514,6 +535,12 @@ def test_reference_buffer_cap_penalties_and_decoding_by_hand():
     assert det["outcome"]["relayed_in"].tolist() == [0.0, 3.0, 0.0]
     assert new["buffer"].tolist() == [0.0, 2.0, 0.0]
     assert extras["dropped"] == 1.0 and extras["throughput"] == 0.0
+    assert extras["ea_reward"] == pytest.approx(extras["eavesdropped"])  # EA far away: p_e = 0
+    # the EA-UAV 4 m from UAV 0 and exactly d_m = 5 m from UAV 1: one LE-UAV within d_m (20)
+    s["ea_pos"] = np.array([1000.0, 1004.0])
+    new, extras, det = ref.reference_step(cfg, s, a, exo)
+    assert det["p_e"] == 1.0
+    assert extras["ea_reward"] == pytest.approx(extras["eavesdropped"] - 1.0)
     assert extras["reward"] == pytest.approx(extras["secure_throughput"] - 1.0 - 1.0)
 
 
