@@ -101,9 +101,9 @@ class ChannelSample:
     in slot t; ea_pos: [2] the EA-UAV's position in slot t.
 
     The EA-UAV, the Stackelberg follower (17), moves after the LE-UAVs, so
-    (ea_prev, uav_positions) ->
-    ea_pos is one complete transition of the EA-motion model, known at slot t: each
-    sample is self-contained and survives fusion without a partner sample.
+    (ea_prev, uav_positions) -> ea_pos is one complete transition of the EA-motion
+    model, known at slot t: each sample is self-contained and survives fusion without
+    a partner sample.
     """
 
     gains_db: jax.Array
