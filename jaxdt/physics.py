@@ -273,9 +273,12 @@ def follower_reward(eavesdropped: jax.Array, penalty_e: jax.Array, mu_e) -> jax.
     return eavesdropped - mu_e * penalty_e
 
 
-def follower_penalty(ea_pos, uav_pos, ea_step, d_min, max_step, mu1, mu2) -> jax.Array:
-    """p_e(t) (20): mu1 * #LE-UAVs within d_min of the EA-UAV + mu2 * [EA step > t_f v_m]."""
+def follower_penalty(ea_pos, uav_pos, speeding, d_min, mu1, mu2) -> jax.Array:
+    """p_e(t) (20): mu1 * #LE-UAVs within d_min of the EA-UAV + mu2 * [EA step > t_f v_m].
+
+    ``speeding`` [] 0/1 is judged on the *requested* step (as r_v), never on float32 position
+    differences, whose rounding at km coordinates exceeds any sensible tolerance.
+    """
     d = uav_pos - ea_pos[None, :]
     close = jnp.sum(jnp.sum(d * d, axis=-1) < d_min * d_min)
-    fast = jnp.sum(ea_step * ea_step) > (max_step * max_step) * (1.0 + 1e-6)
-    return mu1 * close + mu2 * fast
+    return mu1 * close + mu2 * speeding

@@ -159,7 +159,11 @@ def follower_observation(uav_pos, ea_pos, rate_gu_e, rate_uu_e, time, params: En
     return jnp.concatenate([pos, rates, t])
 
 
-def learned(apply_fn, follower_params, obs, ea_pos, params: EnvParams) -> jax.Array:
-    """A learned policy: ``apply_fn(follower_params, obs) -> move in [-1, 1]^2`` (x t_f v_m)."""
+def learned(apply_fn, follower_params, obs, ea_pos, params: EnvParams) -> tuple[jax.Array, jax.Array]:
+    """A learned policy: ``apply_fn(follower_params, obs) -> move [2]`` (x t_f v_m per axis).
+
+    -> (new position [2], speeding [] 0/1: the requested move exceeded t_f v_m, as r_v [I-8]).
+    """
     move = jnp.clip(apply_fn(follower_params, obs), -1.0, 1.0)
-    return limit_step(ea_pos, ea_pos + move * params.v_max * params.t_fly, params)
+    speeding = (jnp.sum(move * move) > 1.0 + 1e-6).astype(jnp.float32)
+    return limit_step(ea_pos, ea_pos + move * params.v_max * params.t_fly, params), speeding

@@ -130,10 +130,6 @@ class SecureUAV(Environment):
         # LE-UAVs take off near the BS; the EA-UAV starts somewhere in the middle of the area.
         uav_pos = eavesdropper.clip_to_area(bs + rng.uniform(k_uav, (z, 2)) * 0.1 * params.area_size, params)
         ea_pos = (0.25 + 0.5 * jax.random.uniform(k_ea, (2,))) * params.area_size
-        shadow = g2u_shadowing(world, uav_pos)
-        _, g2u_db = physics.g2u_gain(
-            uav_pos, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
-        )
         state = EnvState(
             time=jnp.asarray(0, jnp.int32),
             uav_pos=uav_pos,
@@ -141,7 +137,7 @@ class SecureUAV(Environment):
             queue=jnp.full((q,), params.initial_queue_mbit),
             buffer=jnp.zeros((z,)),
             world=world,
-            g2u_db=g2u_db,
+            g2u_db=self.initial_gains_db(world, uav_pos, params),
             rate_gu_e=jnp.zeros((q,)),
             rate_uu_e=jnp.zeros((z,)),
         )
@@ -158,6 +154,14 @@ class SecureUAV(Environment):
         )
 
     # --- hooks: what the twin replaces by its models -------------------------------------------
+    def initial_gains_db(self, world: World, uav_pos, params: EnvParams) -> jax.Array:
+        """G2U gains (dB) [Q, Z] the UAVs measure at take-off (fading-free)."""
+        shadow = g2u_shadowing(world, uav_pos)
+        _, g2u_db = physics.g2u_gain(
+            uav_pos, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
+        )
+        return g2u_db
+
     def arrival_rate(self, state: EnvState, params: EnvParams) -> jax.Array:
         """lambda_q(t) [Q], mean packets per slot (the twin: its demand posterior)."""
         return arrival_rate(state.world, state.time, params)
@@ -201,16 +205,14 @@ class SecureUAV(Environment):
         norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
         step = dec.step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9))
         uav_pos = eavesdropper.clip_to_area(state.uav_pos + step, params)
-        ea_pos, ea_mismatch = self.follow(state, uav_pos, dec, params, bs)
+        ea_pos, ea_mismatch, ea_speeding = self.follow(state, uav_pos, dec, params, bs)
         ch, g2u_db, ch_mismatch = self.channels(state, uav_pos, ea_pos, exo, params)
         out = network.run_slot(state.queue, state.buffer, dec, ch, exo.arrivals, params)
         # penalties and reward (18); the follower's reward (19)
         r_f = physics.collision_penalty(uav_pos, params.d_min)
         r_v = physics.speed_penalty(dec.step, max_step)
         reward = physics.leader_reward(out.secure_throughput, r_f, r_v, params.mu1, params.mu2)
-        p_e = physics.follower_penalty(
-            ea_pos, uav_pos, ea_pos - state.ea_pos, params.d_min, max_step, params.mu1, params.mu2
-        )
+        p_e = physics.follower_penalty(ea_pos, uav_pos, ea_speeding, params.d_min, params.mu1, params.mu2)
         new_state = EnvState(
             time=state.time + 1,
             uav_pos=uav_pos,
@@ -242,24 +244,29 @@ class SecureUAV(Environment):
         return new_state, out, extras
 
     def follow(self, state: EnvState, uav_pos, dec: actions.Decoded, params: EnvParams, bs):
-        """The EA-UAV's move after the leaders committed theirs. -> (position [2], mismatch [])."""
+        """The EA-UAV's move after the leaders committed theirs.
+
+        -> (position [2], mismatch [], speeding [] 0/1). Scripted and best-response followers
+        respect (2b) by construction; only a learned one can request more than t_f v_m.
+        """
         zero = jnp.zeros(())
         kind = self.cfg.follower
         if kind == "best_response":
             pos = eavesdropper.best_response(
                 self.cfg, state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs
             )
-            return pos, zero
+            return pos, zero, zero
         if kind == "static":
-            return state.ea_pos, zero
+            return state.ea_pos, zero, zero
         if kind == "patrol":
-            return eavesdropper.patrol(state.ea_pos, state.time, params), zero
+            return eavesdropper.patrol(state.ea_pos, state.time, params), zero, zero
         if kind == "follow_nearest":
-            return eavesdropper.follow_nearest(state.ea_pos, uav_pos, params), zero
+            return eavesdropper.follow_nearest(state.ea_pos, uav_pos, params), zero, zero
         obs = eavesdropper.follower_observation(
             uav_pos, state.ea_pos, state.rate_gu_e, state.rate_uu_e, state.time, params
         )
-        return eavesdropper.learned(self.follower_apply, params.follower_params, obs, state.ea_pos, params), zero
+        pos, speeding = eavesdropper.learned(self.follower_apply, params.follower_params, obs, state.ea_pos, params)
+        return pos, zero, speeding
 
     # --- observation ---------------------------------------------------------------------------
     def get_obs(self, state: EnvState, params: EnvParams) -> jax.Array:

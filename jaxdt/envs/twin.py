@@ -67,6 +67,9 @@ class TwinUAV(SecureUAV):
         return self.make_params(self.cfg)
 
     # --- hooks --------------------------------------------------------------------------------
+    def initial_gains_db(self, world, uav_pos, params: EnvParams) -> jax.Array:
+        return models.query_channel(params.twin.channel, uav_pos)[0]
+
     def arrival_rate(self, state: EnvState, params: EnvParams) -> jax.Array:
         return params.twin.demand.mean
 
@@ -86,4 +89,4 @@ class TwinUAV(SecureUAV):
     def follow(self, state: EnvState, uav_pos, dec, params: EnvParams, bs):
         disp, var = models.predict_motion(params.twin.motion, state.ea_pos, uav_pos, params.area_size)
         pos = eavesdropper.limit_step(state.ea_pos, state.ea_pos + disp, params)
-        return pos, params.twin.motion_weight * var
+        return pos, params.twin.motion_weight * var, jnp.zeros(())

@@ -173,6 +173,7 @@ class RunnerState:
     rng: jax.Array
     update: jax.Array  # [] int32, completed PPO updates
     episodes: EpisodeStats
+    env_params: Any = None  # traced, so a new twin (new params values) reuses the compile
 
 
 class Transition(NamedTuple):
@@ -306,8 +307,10 @@ def make_train(
     batch of ``num_envs`` envs). ``action_mask_fn(env_state, env_params) -> mask`` (one env,
     unbatched) masks categorical actions. ``metrics`` are arrays [num_updates]: episode_return
     and episode_length (mean over episodes finished in the update, the previous value carried
-    forward, 0 before the first), episodes (how many finished), timesteps, actor_loss,
-    value_loss, entropy, approx_kl, clip_fraction, and one entry per ``config.log_info_keys``.
+    forward, 0 before the first), episodes (how many finished), timesteps; actor_loss,
+    value_loss, entropy, approx_kl, clip_fraction of the *updated* networks on the update's
+    whole batch (against the rollout policy and critic); one entry per ``config.log_info_keys``
+    (mean over the rollout's steps and envs).
     """
     actor, critic, head = make_actor_critic(config, env, env_params)
     tx = make_optimizer(config)
@@ -344,7 +347,7 @@ def make_train(
         """One action in every env: [N] transitions."""
         rng, key_action, key_env = jax.random.split(runner.rng, 3)
         params = runner.train.params
-        mask = None if mask_envs is None else mask_envs(runner.env_state, env_params)
+        mask = None if mask_envs is None else mask_envs(runner.env_state, runner.env_params)
         dist = actor.apply(params["actor"], runner.obs, mask)
         raw_action, log_prob = dist.sample_and_log_prob(seed=key_action)
         value = critic.apply(params["critic"], runner.obs)
@@ -353,7 +356,7 @@ def make_train(
             jax.random.split(key_env, n_envs),
             runner.env_state,
             head.to_action(raw_action),
-            env_params,
+            runner.env_params,
         )
         obs = obs.astype(jnp.float32)
 
@@ -404,11 +407,12 @@ def make_train(
         )
 
     def minibatch_step(train: TrainState, batch):
-        grad_fn = jax.value_and_grad(ppo_loss, has_aux=True)
-        (_, aux), grads = grad_fn(train.params, actor, critic, batch, config)
+        # Only the gradient: diagnostics come once per update (below), which keeps the inner
+        # loop as lean as a minimal PPO's.
+        grads = jax.grad(lambda p: ppo_loss(p, actor, critic, batch, config)[0])(train.params)
         updates, opt_state = tx.update(grads, train.opt_state, train.params)
         params = optax.apply_updates(train.params, updates)
-        return TrainState(params, opt_state, train.step + 1), aux
+        return TrainState(params, opt_state, train.step + 1), None
 
     def epoch(carry, _):
         """One pass over the batch [T*N] in shuffled minibatches."""
@@ -418,8 +422,8 @@ def make_train(
         minibatches = jax.tree.map(
             lambda x: x[order].reshape(config.num_minibatches, -1, *x.shape[1:]), batch
         )
-        train, aux = jax.lax.scan(minibatch_step, train, minibatches)
-        return (train, batch, rng), aux
+        train, _ = jax.lax.scan(minibatch_step, train, minibatches)
+        return (train, batch, rng), None
 
     def update_step(runner: RunnerState, _):
         """Rollout -> GAE -> epochs of minibatch updates -> metrics for this update."""
@@ -437,9 +441,10 @@ def make_train(
         }
         batch = jax.tree.map(lambda x: x.reshape(n_steps * n_envs, *x.shape[2:]), batch)
         rng, key = jax.random.split(runner.rng)
-        (train, _, _), aux = jax.lax.scan(
-            epoch, (runner.train, batch, key), None, config.num_epochs
-        )
+        (train, _, _), _ = jax.lax.scan(epoch, (runner.train, batch, key), None, config.num_epochs)
+        # Diagnostics of the updated networks on the whole batch: how far the update moved the
+        # policy (approx_kl, clip_fraction) and the losses it reached.
+        _, diagnostics = ppo_loss(train.params, actor, critic, batch, config)
 
         # Episodes finished during this rollout; carry the last mean forward if none did.
         finished = traj.done.sum()
@@ -457,7 +462,7 @@ def make_train(
             update=runner.update + 1,
             episodes=ep.replace(last_return=last_return, last_length=last_length),
         )
-        actor_loss, value_loss, entropy, approx_kl, clip_fraction = (a.mean() for a in aux)
+        actor_loss, value_loss, entropy, approx_kl, clip_fraction = diagnostics
         metrics = {
             "episode_return": last_return,
             "episode_length": last_length,
@@ -480,11 +485,19 @@ def make_train(
             )
         return runner, metrics
 
-    def train(key: jax.Array) -> dict:
+    def train(key: jax.Array, params_of_env=None, init_params=None) -> dict:
+        """key -> results. ``params_of_env`` (default: the ``env_params`` given to make_train)
+        are traced: passing new values (a refitted twin) reuses the compiled function.
+        ``init_params`` ({"actor", "critic"}) warm-starts the networks (fresh optimiser)."""
+        ep = env_params if params_of_env is None else params_of_env
         key_init, key_reset, key_run = jax.random.split(key, 3)
-        obs, env_state = reset_envs(jax.random.split(key_reset, n_envs), env_params)
+        obs, env_state = reset_envs(jax.random.split(key_reset, n_envs), ep)
         obs = obs.astype(jnp.float32)
-        params = init_actor_critic(key_init, actor, critic, obs[0])
+        params = (
+            init_actor_critic(key_init, actor, critic, obs[0])
+            if init_params is None
+            else init_params
+        )
         runner = RunnerState(
             train=TrainState(params, tx.init(params), jnp.zeros((), jnp.int32)),
             env_state=env_state,
@@ -497,6 +510,7 @@ def make_train(
                 last_return=jnp.zeros((), jnp.float32),
                 last_length=jnp.zeros((), jnp.float32),
             ),
+            env_params=ep,
         )
         runner, metrics = jax.lax.scan(update_step, runner, None, config.num_updates)
         return {"runner_state": runner, "train_state": runner.train, "metrics": metrics}

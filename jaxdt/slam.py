@@ -1,0 +1,280 @@
+"""DT-SLAM (Algorithm 1): deploy in the real env -> fuse samples -> refit the twin -> (R)PPO in the twin.
+
+Two timescales. The outer loop is a Python loop over *rounds* (a handful, each a call of compiled
+functions that are reused every round: new buffers and new twins are data, not new compiles):
+
+1. ``deploy``: the current policy acts in the real environment for ``deploy_slots`` slots
+   (a jitted ``lax.scan``); every LE-UAV report of a slot counts as one real interaction (the
+   paper's "each information collection"); the reports enter the fusion buffer (21)-(22) and the
+   served GUs' packet counts update the demand posterior.
+2. ``fit``: the GPR channel map and EA-motion model are refitted to the buffer (23)-(26).
+3. ``train``: PPO trains in the twin on ``num_envs`` parallel rollouts with r = r_c + kappa c (27)
+   (kappa = 0 is DT-PPO), warm-starting from the deployed policy.
+
+``ideal-ppo`` trains PPO directly in the real environment with ideal observations (true GU queues
+and rates); every env step then costs Z real interactions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxdt
+from jaxdt.envs.twin import TwinModel, TwinUAV
+from jaxdt.rl import ppo
+from jaxdt.twin import buffer as fusion
+from jaxdt.twin import models
+
+METHODS = ("dt-rppo", "dt-ppo", "ideal-ppo")
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """One DT-SLAM run. ``scenario``: ScenarioConfig overrides; ``ppo``: PPOConfig overrides."""
+
+    method: str = "dt-rppo"
+    scenario: dict = field(default_factory=dict)
+    rounds: int = 6
+    deploy_slots: int = 100  # real slots per round (x Z interactions)
+    twin_timesteps: int = 60_000  # PPO env steps in the twin per round
+    kappa: float = 2.0  # RPPO weight of the mismatch bonus (27); forced to 0 for dt-ppo
+    buffer_capacity: int = 1024
+    delta_min: float = 25.0  # fusion radius (m) of (21)
+    window: int = 2000  # H_t, slots kept in the buffer
+    grid_size: int = 40  # channel-map grid nodes per side
+    gp_steps: int = 30  # L-BFGS iterations per refit (warm-started)
+    motion_capacity: int = 128  # most recent EA transitions the motion GP keeps
+    demand_forget: float = 0.98  # per-round discount of old demand evidence
+    ppo: dict = field(default_factory=dict)
+    seed: int = 0
+    log: bool = True
+
+    def __post_init__(self):
+        def check(name, ok, expected):
+            if not ok:
+                raise ValueError(f"SlamConfig.{name}={getattr(self, name)!r} must be {expected}")
+
+        check("method", self.method in METHODS, f"one of {list(METHODS)}")
+        for name in ("rounds", "deploy_slots", "twin_timesteps", "buffer_capacity", "window", "gp_steps"):
+            check(name, isinstance(getattr(self, name), int) and getattr(self, name) >= 1, "an integer >= 1")
+        check("grid_size", isinstance(self.grid_size, int) and 4 <= self.grid_size <= 256, "an integer in [4, 256]")
+        check("motion_capacity", isinstance(self.motion_capacity, int) and 8 <= self.motion_capacity <= 1024,
+              "an integer in [8, 1024]")
+        check("kappa", math.isfinite(self.kappa) and self.kappa >= 0, ">= 0")
+        check("delta_min", math.isfinite(self.delta_min) and self.delta_min >= 0, ">= 0")
+        check("demand_forget", 0.0 < self.demand_forget <= 1.0, "in (0, 1]")
+        check("scenario", isinstance(self.scenario, dict), "a dict of ScenarioConfig overrides")
+        check("ppo", isinstance(self.ppo, dict), "a dict of PPOConfig overrides")
+        jaxdt.ScenarioConfig().replace(**self.scenario)  # validates the overrides now
+
+    def ppo_config(self, env_steps: int, log_keys=("secure_throughput", "mismatch")) -> ppo.PPOConfig:
+        base = dict(
+            num_envs=64, num_steps=50, num_minibatches=8, num_epochs=4, gamma=0.95,
+            actor_lr=3e-4, critic_lr=1e-3, ent_coef=0.003, reward_scale=0.2, hidden_sizes=(128, 128),
+            anneal_lr=False, log_info_keys=log_keys,
+        )  # fmt: skip
+        cfg = {**base, **self.ppo}
+        batch = cfg["num_envs"] * cfg["num_steps"]
+        return ppo.PPOConfig(total_timesteps=max(batch, (env_steps // batch) * batch), **cfg)
+
+
+def _print(cfg: SlamConfig, msg: str) -> None:
+    if cfg.log:
+        print(msg, flush=True)
+
+
+# --- the real-environment sampler -------------------------------------------------------------------
+
+
+def make_deploy(env, actor, head, cfg: SlamConfig):
+    """Build ``deploy(key, policy, env_state, buf, counts, t0) -> (env_state, buf, counts, metrics)``.
+
+    One real env (the deployed network). counts: [2, Q] packets observed and slots observed per
+    GU. metrics: per-slot arrays [deploy_slots] of the real env's info scalars.
+    """
+    params = env.default_params
+    ncfg = env.cfg
+
+    def slot(carry, key):
+        state, buf, counts, t, policy = carry
+        k_act, k_exo, k_reset = jax.random.split(key, 3)
+        obs = env.get_obs(state, params)
+        raw = actor.apply(policy, obs).sample(seed=k_act)
+        action = head.to_action(raw)
+        exo = env.sample_exogenous(k_exo, state, params)
+        new, out, extras = env.transition(state, action, exo, params)
+        # every LE-UAV reports what it measured this slot: eta(t) = {h(t), l_e(t)}
+        payload = fusion.ChannelSample.from_slot(new.g2u_db, out.collected, state.ea_pos, new.uav_pos, new.ea_pos)
+        buf = fusion.insert(buf, new.uav_pos, t, payload, cfg.delta_min, cfg.window)
+        # served GUs report how many packets arrived this slot (the demand posterior's data)
+        served = (jnp.sum(out.collected, axis=1) > 0).astype(jnp.float32)
+        counts = counts + jnp.stack([served * exo.arrivals / params.packet_mbit, served])
+        # the real network runs on: a new episode after T slots
+        _, fresh = env.reset_env(k_reset, params)
+        done = new.time >= params.max_steps_in_episode
+        new = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, new)
+        return (new, buf, counts, t + 1, policy), {k: extras[k] for k in ("secure_throughput", "throughput",
+                                                                           "eavesdropped", "reward")}
+
+    @jax.jit
+    def deploy(key, policy, state, buf, counts, t0):
+        (state, buf, counts, t, _), metrics = jax.lax.scan(
+            slot, (state, buf, counts, t0, policy), jax.random.split(key, cfg.deploy_slots)
+        )
+        return state, buf, counts, metrics
+
+    del ncfg
+    return deploy
+
+
+# --- refitting the twin ---------------------------------------------------------------------------
+
+
+def fit_twin(buf: fusion.FusionBuffer, counts, demand_prior, env_cfg, cfg: SlamConfig, previous=None):
+    """Fit the channel map and EA-motion GPRs to the buffer; the demand posterior from counts.
+
+    -> (TwinModel, info dict with timings and the channel GPModel).
+    """
+    t0 = time.perf_counter()
+    X, Y, mask = fusion.as_arrays(buf, lambda p: p.gains_db)
+    init = None if previous is None else previous["channel_gp"]
+    cmap, gp = models.fit_channel_map(
+        np.asarray(X), np.asarray(Y), np.asarray(mask), env_cfg.area_size, cfg.grid_size,
+        num_steps=cfg.gp_steps, init=init,
+    )  # fmt: skip
+    t1 = time.perf_counter()
+    # EA motion: the most recent transitions, one per slot, fixed size motion_capacity
+    keep = np.asarray(fusion.one_per_slot(buf))
+    times = np.where(keep, np.asarray(buf.time), -1)
+    idx = np.argsort(-times, kind="stable")[: cfg.motion_capacity]
+    p = buf.payload
+    mot = models.fit_motion(
+        np.asarray(p.ea_prev)[idx], np.asarray(p.uav_positions)[idx], np.asarray(p.ea_pos)[idx],
+        keep[idx], env_cfg.area_size, num_steps=cfg.gp_steps,
+    )  # fmt: skip
+    t2 = time.perf_counter()
+    packets, slots = np.asarray(counts)
+    demand = models.update_demand(demand_prior, jnp.asarray(packets), jnp.asarray(slots))
+    twin = TwinModel(channel=cmap, motion=mot, demand=demand)
+    return twin, {"channel_gp": gp, "fit_channel_s": t1 - t0, "fit_motion_s": t2 - t1, "samples": int(mask.sum())}
+
+
+# --- the whole algorithm ----------------------------------------------------------------------------
+
+
+def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None) -> dict:
+    """Run one method. -> {"interactions": [...], "secure_throughput": [...], ...} per round."""
+    if cfg.method == "ideal-ppo":
+        return run_ideal(cfg, callback)
+    real_env, real_params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
+    twin_env = TwinUAV(real_env.cfg)
+    kappa = cfg.kappa if cfg.method == "dt-rppo" else 0.0
+    pcfg = cfg.ppo_config(cfg.twin_timesteps)
+    pcfg = dataclasses.replace(pcfg, bonus_info_key="mismatch", bonus_coef=kappa)
+    actor, critic, head = ppo.make_actor_critic(pcfg, real_env, real_params)
+    deploy = make_deploy(real_env, actor, head, cfg)
+    key = jax.random.PRNGKey(cfg.seed)
+    key, k_init, k_reset = jax.random.split(key, 3)
+    _, state = real_env.reset(k_reset, real_params)
+    obs0 = real_env.get_obs(state, real_params)
+    policy = ppo.init_actor_critic(k_init, actor, critic, obs0)
+    z = real_env.cfg.num_uavs
+    buf = fusion.FusionBuffer.empty(cfg.buffer_capacity, fusion.ChannelSample.example(real_env.cfg.num_gus, z))
+    counts = jnp.zeros((2, real_env.cfg.num_gus))
+    prior = models.DemandPosterior.prior(real_env.cfg.num_gus, mean=1.0, strength=1.0)
+    train = None
+    history = {"method": cfg.method, "interactions": [], "secure_throughput": [], "throughput": [],
+               "eavesdropped": [], "samples": [], "fit_s": [], "train_s": [], "twin_return": [],
+               "twin_mismatch": [], "channel_error_db": []}  # fmt: skip
+    previous = None
+    t_slot = jnp.zeros((), jnp.int32)
+    interactions = 0
+    for r in range(cfg.rounds):
+        key, k_dep, k_train = jax.random.split(key, 3)
+        state, buf, counts_new, metrics = deploy(k_dep, policy["actor"], state, buf, counts, t_slot)
+        t_slot = t_slot + cfg.deploy_slots
+        interactions += cfg.deploy_slots * z
+        counts = counts_new
+        history["interactions"].append(interactions)
+        for k in ("secure_throughput", "throughput", "eavesdropped"):
+            history[k].append(float(jnp.mean(metrics[k])))
+        # intra-DT update
+        twin, fit = fit_twin(buf, counts, prior, real_env.cfg, cfg, previous)
+        previous = fit
+        history["samples"].append(fit["samples"])
+        history["fit_s"].append(fit["fit_channel_s"] + fit["fit_motion_s"])
+        history["channel_error_db"].append(channel_error_db(twin, real_params, key))
+        # inter-DT learning
+        twin_params = twin_env.make_params(real_env.cfg, twin)
+        if train is None:
+            train = jax.jit(ppo.make_train(pcfg, twin_env, twin_params))
+        t0 = time.perf_counter()
+        out = train(k_train, twin_params, policy)
+        policy = out["train_state"].params
+        jax.block_until_ready(policy)
+        history["train_s"].append(time.perf_counter() - t0)
+        history["twin_return"].append(float(out["metrics"]["episode_return"][-1]))
+        history["twin_mismatch"].append(float(jnp.mean(out["metrics"]["mismatch"])))
+        row = {k: v[-1] for k, v in history.items() if isinstance(v, list) and v}
+        _print(cfg, f"[{cfg.method}] round {r + 1}/{cfg.rounds}: interactions {interactions:6d}  "
+                    f"real secure throughput {row['secure_throughput']:7.3f} Mbit/slot  "
+                    f"samples {row['samples']:4d}  channel err {row['channel_error_db']:5.2f} dB  "
+                    f"fit {row['fit_s']:5.1f}s train {row['train_s']:5.1f}s")  # fmt: skip
+        if callback is not None:
+            callback(row)
+    history["policy"] = policy
+    return history
+
+
+def channel_error_db(twin: TwinModel, real_params, key, num: int = 512) -> float:
+    """Mean |true - twin| (dB) of the channel map over uniform points (fading-free truth)."""
+    from jaxdt import physics
+    from jaxdt.envs.world import g2u_shadowing
+
+    world = real_params.world
+    pts = jax.random.uniform(key, (num, 2)) * real_params.area_size
+    shadow = g2u_shadowing(world, pts)
+    _, true_db = physics.g2u_gain(pts, world.gu_pos, shadow, jnp.ones_like(shadow), real_params.altitude,
+                                  real_params.ref_gain_db, real_params.alpha_g2u)  # fmt: skip
+    pred, _ = models.query_channel(twin.channel, pts)
+    return float(jnp.mean(jnp.abs(true_db - pred)))
+
+
+def run_ideal(cfg: SlamConfig, callback=None) -> dict:
+    """Ideal PPO: PPO in the real env with ideal observations; Z interactions per env step."""
+    env, params = jaxdt.make("SecureUAV-v0", observation="ideal", **cfg.scenario)
+    z = env.cfg.num_uavs
+    budget = cfg.rounds * cfg.deploy_slots  # the same real-interaction budget as the DT methods
+    pcfg = cfg.ppo_config(budget, log_keys=("secure_throughput",))
+    pcfg = dataclasses.replace(pcfg, num_envs=min(pcfg.num_envs, 4), num_steps=min(pcfg.num_steps, 25),
+                               num_minibatches=2)  # fmt: skip
+    pcfg = dataclasses.replace(pcfg, total_timesteps=max(pcfg.batch_size, budget // pcfg.batch_size * pcfg.batch_size))
+    t0 = time.perf_counter()
+    out = jax.jit(ppo.make_train(pcfg, env, params))(jax.random.PRNGKey(cfg.seed))
+    st = np.asarray(out["metrics"]["secure_throughput"])
+    steps = np.asarray(out["metrics"]["timesteps"])
+    history = {"method": "ideal-ppo", "interactions": (steps * z).tolist(), "secure_throughput": st.tolist(),
+               "train_s": [time.perf_counter() - t0], "policy": out["train_state"].params}  # fmt: skip
+    _print(cfg, f"[ideal-ppo] {int(steps[-1] * z)} interactions: real secure throughput {st[-1]:.3f} Mbit/slot")
+    if callback is not None:
+        callback({"interactions": int(steps[-1] * z), "secure_throughput": float(st[-1])})
+    return history
+
+
+def summary(history: dict) -> dict[str, Any]:
+    """Final value and interactions to reach 95% of it (of a curve smoothed over 3 points)."""
+    y = np.asarray(history["secure_throughput"], float)
+    x = np.asarray(history["interactions"], float)
+    smooth = np.convolve(y, np.ones(3) / 3, mode="same") if len(y) >= 3 else y
+    final = float(np.mean(y[-max(1, len(y) // 5):]))
+    reach = x[np.argmax(smooth >= 0.95 * final)] if final > 0 and (smooth >= 0.95 * final).any() else float("nan")
+    return {"final_secure_throughput": final, "interactions_to_95pct": float(reach)}
