@@ -27,6 +27,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm.auto import tqdm
 
 import jaxdt
 from jaxdt.envs.twin import TwinModel, TwinUAV
@@ -83,6 +84,7 @@ class SlamConfig:
             anneal_lr=False, log_info_keys=log_keys,
         )  # fmt: skip
         cfg = {**base, **self.ppo}
+        cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()}  # JSON lists
         batch = cfg["num_envs"] * cfg["num_steps"]
         return ppo.PPOConfig(total_timesteps=max(batch, (env_steps // batch) * batch), **cfg)
 
@@ -136,6 +138,27 @@ def make_deploy(env, actor, head, cfg: SlamConfig):
     return deploy
 
 
+# Compiled functions are shared by every run with the same static configuration (seeds, methods
+# and sweeps over data-valued parameters reuse one compile).
+_CACHE: dict = {}
+
+
+def _deploy_fn(env, pcfg: ppo.PPOConfig, slots: int, delta_min: float, window: int):
+    key = ("deploy", env, pcfg, slots, delta_min, window)
+    if key not in _CACHE:
+        actor, _, head = ppo.make_actor_critic(pcfg, env, env.default_params)
+        cfg = SlamConfig(deploy_slots=slots, delta_min=delta_min, window=window, log=False)
+        _CACHE[key] = make_deploy(env, actor, head, cfg)
+    return _CACHE[key]
+
+
+def _train_fn(pcfg: ppo.PPOConfig, twin_env, example_params):
+    key = ("train", pcfg, twin_env)
+    if key not in _CACHE:
+        _CACHE[key] = jax.jit(ppo.make_train(pcfg, twin_env, example_params))
+    return _CACHE[key]
+
+
 # --- refitting the twin ---------------------------------------------------------------------------
 
 
@@ -171,8 +194,11 @@ def fit_twin(buf: fusion.FusionBuffer, counts, demand_prior, env_cfg, cfg: SlamC
 # --- the whole algorithm ----------------------------------------------------------------------------
 
 
-def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None) -> dict:
-    """Run one method. -> {"interactions": [...], "secure_throughput": [...], ...} per round."""
+def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progress: bool = False) -> dict:
+    """Run one method. -> {"interactions": [...], "secure_throughput": [...], ...} per round.
+
+    progress: a tqdm bar over rounds (with ETA) on stderr.
+    """
     if cfg.method == "ideal-ppo":
         return run_ideal(cfg, callback)
     real_env, real_params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
@@ -181,7 +207,7 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None) -> dict
     pcfg = cfg.ppo_config(cfg.twin_timesteps)
     pcfg = dataclasses.replace(pcfg, bonus_info_key="mismatch", bonus_coef=kappa)
     actor, critic, head = ppo.make_actor_critic(pcfg, real_env, real_params)
-    deploy = make_deploy(real_env, actor, head, cfg)
+    deploy = _deploy_fn(real_env, pcfg, cfg.deploy_slots, cfg.delta_min, cfg.window)
     key = jax.random.PRNGKey(cfg.seed)
     key, k_init, k_reset = jax.random.split(key, 3)
     _, state = real_env.reset(k_reset, real_params)
@@ -198,6 +224,7 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None) -> dict
     previous = None
     t_slot = jnp.zeros((), jnp.int32)
     interactions = 0
+    bar = tqdm(total=cfg.rounds, desc=cfg.method, unit="round", disable=not progress)
     for r in range(cfg.rounds):
         key, k_dep, k_train = jax.random.split(key, 3)
         state, buf, counts_new, metrics = deploy(k_dep, policy["actor"], state, buf, counts, t_slot)
@@ -216,7 +243,7 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None) -> dict
         # inter-DT learning
         twin_params = twin_env.make_params(real_env.cfg, twin)
         if train is None:
-            train = jax.jit(ppo.make_train(pcfg, twin_env, twin_params))
+            train = _train_fn(pcfg, twin_env, twin_params)
         t0 = time.perf_counter()
         out = train(k_train, twin_params, policy)
         policy = out["train_state"].params
@@ -229,9 +256,14 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None) -> dict
                     f"real secure throughput {row['secure_throughput']:7.3f} Mbit/slot  "
                     f"samples {row['samples']:4d}  channel err {row['channel_error_db']:5.2f} dB  "
                     f"fit {row['fit_s']:5.1f}s train {row['train_s']:5.1f}s")  # fmt: skip
+        bar.set_postfix(secure=f"{row['secure_throughput']:.2f}", samples=row["samples"])
+        bar.update()
         if callback is not None:
             callback(row)
+    bar.close()
     history["policy"] = policy
+    history["buffer"] = buf
+    history["twin"] = twin
     return history
 
 
@@ -264,6 +296,7 @@ def run_ideal(cfg: SlamConfig, callback=None) -> dict:
     steps = np.asarray(out["metrics"]["timesteps"])
     history = {"method": "ideal-ppo", "interactions": (steps * z).tolist(), "secure_throughput": st.tolist(),
                "train_s": [time.perf_counter() - t0], "policy": out["train_state"].params}  # fmt: skip
+    # NOTE: "policy" (and "buffer"/"twin" for the DT methods) are pytrees, not JSON: pop before saving
     _print(cfg, f"[ideal-ppo] {int(steps[-1] * z)} interactions: real secure throughput {st[-1]:.3f} Mbit/slot")
     if callback is not None:
         callback({"interactions": int(steps[-1] * z), "secure_throughput": float(st[-1])})

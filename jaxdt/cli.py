@@ -1,0 +1,180 @@
+"""The ``jaxdt`` command line: train, evaluate, reproduce, bench.
+
+    jaxdt train [--config FILE.json] [--set key=value ...] [--name NAME] [--out runs]
+    jaxdt evaluate RUN [--slots N]
+    jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs]
+    jaxdt bench NAME [--quick]
+
+``--set`` keys are SlamConfig fields (``rounds=4``, ``method=dt-ppo``, ``kappa=1.0``), scenario
+fields as ``scenario.num_gus=20`` and PPO fields as ``ppo.num_envs=128``. Values are parsed as
+JSON when they can be (numbers, true/false, lists), else kept as strings. Errors exit with code 2
+and one line saying what is wrong and how to fix it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import subprocess
+import sys
+from typing import Any
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+BENCHMARKS = ("env_throughput", "twin_fit", "ppo_gymnax", "ppo_throughput", "scaling")
+
+
+class UsageError(Exception):
+    """A user mistake: printed as one line, exit code 2."""
+
+
+def parse_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def apply_overrides(base: dict, sets: list[str]) -> dict:
+    """``["rounds=4", "scenario.num_gus=20"]`` -> nested dict updates of ``base``."""
+    out = json.loads(json.dumps(base))
+    for item in sets:
+        if "=" not in item:
+            raise UsageError(f"--set {item!r}: expected key=value, e.g. --set rounds=4")
+        key, value = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise UsageError(f"--set {item!r}: {p!r} is not a section")
+        node[parts[-1]] = parse_value(value)
+    return out
+
+
+def load_config(path: str | None) -> dict:
+    if path is None:
+        return {}
+    p = pathlib.Path(path)
+    if not p.is_file():
+        raise UsageError(f"config file {path!r} not found: pass an existing JSON file to --config")
+    try:
+        cfg = json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise UsageError(f"config file {path!r} is not valid JSON ({e.msg} at line {e.lineno})") from e
+    if not isinstance(cfg, dict):
+        raise UsageError(f"config file {path!r} must hold a JSON object of SlamConfig fields")
+    return cfg
+
+
+def slam_config(raw: dict):
+    from jaxdt.slam import SlamConfig
+
+    fields = set(SlamConfig.__dataclass_fields__)
+    unknown = set(raw) - fields
+    if unknown:
+        raise UsageError(f"unknown setting(s) {sorted(unknown)}; valid: {sorted(fields)}")
+    try:
+        return SlamConfig(**raw)
+    except (ValueError, TypeError) as e:
+        raise UsageError(str(e)) from e
+
+
+def cmd_train(args) -> int:
+    from jaxdt import runs, slam
+    from jaxdt.experiments import plots
+
+    cfg = slam_config(apply_overrides(load_config(args.config), args.set or []))
+    out = runs.new_run_dir(args.out, args.name or f"train-{cfg.method}")
+    runs.write_json(out / "config.json", cfg)
+    print(f"jaxdt train: {cfg.method}, {cfg.rounds} rounds -> {out}", flush=True)
+    history = slam.run(cfg, progress=True)
+    policy = history.pop("policy")
+    history.pop("buffer", None)
+    history.pop("twin", None)
+    history["summary"] = slam.summary(history)
+    runs.write_json(out / "metrics.json", history)
+    runs.save_params(out / "checkpoint", policy)
+    fig = plots.training_curves(history, out / "training.png")
+    print(f"final real secure throughput {history['summary']['final_secure_throughput']:.3f} Mbit/slot")
+    print(f"wrote {out / 'config.json'}, {out / 'metrics.json'}, {fig}, {out / 'checkpoint'}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from jaxdt import runs
+    from jaxdt.experiments import common
+
+    run = pathlib.Path(args.run)
+    if not (run / "config.json").is_file() or not (run / "checkpoint").exists():
+        raise UsageError(f"{args.run!r} is not a run folder (needs config.json and checkpoint/): see runs/")
+    cfg = slam_config(json.loads((run / "config.json").read_text()))
+    result = common.evaluate_run(cfg, run / "checkpoint", slots=args.slots)
+    runs.write_json(run / "evaluation.json", result)
+    print(json.dumps({k: v for k, v in result.items() if not isinstance(v, list)}, indent=2))
+    print(f"wrote {run / 'evaluation.json'}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from jaxdt import experiments
+
+    names = experiments.names() if args.name == "all" else [args.name]
+    for n in names:
+        if n not in experiments.names():
+            raise UsageError(f"unknown experiment {n!r}; choose one of {experiments.names()} or all")
+    if args.seeds is not None and args.seeds < 1:
+        raise UsageError(f"--seeds {args.seeds}: must be >= 1")
+    for n in names:
+        folder = experiments.run(n, out=args.out, quick=args.quick, seeds=args.seeds)
+        print(f"[{n}] wrote {folder}", flush=True)
+    return 0
+
+
+def cmd_bench(args) -> int:
+    if args.name not in BENCHMARKS:
+        raise UsageError(f"unknown benchmark {args.name!r}; choose one of {list(BENCHMARKS)}")
+    script = ROOT / "benchmarks" / f"{args.name}.py"
+    if not script.is_file():
+        raise UsageError(f"benchmark script {script} is missing from this checkout")
+    cmd = [sys.executable, str(script)] + (["--quick"] if args.quick else [])
+    return subprocess.call(cmd, cwd=ROOT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="jaxdt", description="DT-SLAM for UAV-assisted secure communications")
+    sub = ap.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="run DT-SLAM (default: DT-RPPO on the paper scenario)")
+    t.add_argument("--config", help="JSON file of SlamConfig fields")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting (repeatable)")
+    t.add_argument("--name", help="run folder name (default train-<method>)")
+    t.add_argument("--out", default="runs", help="parent folder of run folders")
+    t.set_defaults(fn=cmd_train)
+    e = sub.add_parser("evaluate", help="evaluate a trained run's policy in the real environment")
+    e.add_argument("run", help="a run folder, e.g. runs/train-dt-rppo")
+    e.add_argument("--slots", type=int, default=200)
+    e.set_defaults(fn=cmd_evaluate)
+    r = sub.add_parser("reproduce", help="reproduce a figure of the paper (or all)")
+    r.add_argument("name")
+    r.add_argument("--quick", action="store_true", help="CI-sized run")
+    r.add_argument("--seeds", type=int, default=None)
+    r.add_argument("--out", default="runs")
+    r.set_defaults(fn=cmd_reproduce)
+    b = sub.add_parser("bench", help="run a benchmark script")
+    b.add_argument("name")
+    b.add_argument("--quick", action="store_true")
+    b.set_defaults(fn=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except UsageError as e:
+        print(f"jaxdt {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

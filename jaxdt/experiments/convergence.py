@@ -1,0 +1,70 @@
+"""Fig. "DT improves the learning performance" (a): real secure throughput vs real interactions.
+
+Ideal PPO, DT-PPO and DT-RPPO, each over seeds; curves interpolated onto a common interaction
+grid, mean and 95% CI; interactions each method needs to reach 95% of its final value.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import numpy as np
+
+from jaxdt import slam
+from jaxdt.experiments import common, plots
+
+
+def base_config(quick: bool) -> slam.SlamConfig:
+    if quick:
+        return slam.SlamConfig(rounds=2, deploy_slots=30, twin_timesteps=3200, gp_steps=10, grid_size=16,
+                               ppo={"num_envs": 32, "num_steps": 50, "num_minibatches": 4}, log=False)  # fmt: skip
+    return slam.SlamConfig(rounds=10, deploy_slots=100, twin_timesteps=100_000)
+
+
+def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
+    seeds = seeds or (1 if quick else 5)
+    folder = common.experiment_dir(out, name, quick)
+    base = base_config(quick)
+    results = {}
+    for method in slam.METHODS:
+        cfg = dataclasses.replace(base, method=method)
+        hist = [slam.run(c) for c in common.seed_configs(cfg, seeds)]
+        for h in hist:
+            for k in ("policy", "buffer", "twin"):
+                h.pop(k, None)
+        results[method] = hist
+    budget = base.rounds * base.deploy_slots * 3
+    grid = np.linspace(0, max(max(h["interactions"][-1] for h in hs) for hs in results.values()), 50)
+    summary = {}
+    curves = {}
+    for method, hs in results.items():
+        ys = np.stack([np.interp(grid, h["interactions"], h["secure_throughput"]) for h in hs])
+        mean, half = common.mean_ci(ys)
+        curves[method] = {"mean": mean, "ci95": half}
+        s = [slam.summary(h) for h in hs]
+        fin = common.mean_ci([x["final_secure_throughput"] for x in s])
+        reach = common.mean_ci([x["interactions_to_95pct"] for x in s])
+        summary[method] = {"final_secure_throughput": float(fin[0]), "final_ci95": float(fin[1]),
+                           "interactions_to_95pct": float(reach[0]), "interactions_ci95": float(reach[1]),
+                           "seeds": len(hs)}  # fmt: skip
+    common.save(folder, "convergence", {"grid": grid, "curves": curves, "summary": summary, "runs": results,
+                                         "config": base, "interaction_budget": budget})  # fmt: skip
+    with open(folder / "convergence.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["interactions"] + [f"{m}_{k}" for m in curves for k in ("mean", "ci95")])
+        for i, x in enumerate(grid):
+            w.writerow([x] + [curves[m][k][i] for m in curves for k in ("mean", "ci95")])
+    fig, ax = plots.plt.subplots(figsize=(6.5, 4))
+    for m, c in curves.items():
+        plots.band(ax, grid, c["mean"], c["ci95"], f"{m} (n={summary[m]['seeds']})", plots.COLORS[m])
+    ax.set(xlabel="real interactions (UAV reports)", ylabel="real secure throughput (Mbit/slot)",
+           title="Convergence: Ideal PPO vs DT-PPO vs DT-RPPO")  # fmt: skip
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(folder / "convergence.png", dpi=120)
+    plots.plt.close(fig)
+    for m, s in summary.items():
+        print(f"  {m:10s} final {s['final_secure_throughput']:.3f} ± {s['final_ci95']:.3f}  "
+              f"95% after {s['interactions_to_95pct']:.0f} ± {s['interactions_ci95']:.0f} interactions")
+    return folder

@@ -1,0 +1,65 @@
+"""Run folders ``runs/<name>/``: resolved config, metrics, checkpoints and figures."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import time
+from typing import Any
+
+import numpy as np
+
+
+def new_run_dir(root: str | pathlib.Path, name: str) -> pathlib.Path:
+    """``root/name``, or ``root/name-2``, ``-3``, ... if it exists (never overwrite a run)."""
+    root = pathlib.Path(root)
+    path = root / name
+    k = 2
+    while path.exists():
+        path = root / f"{name}-{k}"
+        k += 1
+    path.mkdir(parents=True)
+    return path
+
+
+def to_jsonable(x: Any) -> Any:
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return to_jsonable(dataclasses.asdict(x))
+    if isinstance(x, dict):
+        return {str(k): to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, (np.generic,)):
+        return x.item()
+    if hasattr(x, "tolist") and hasattr(x, "shape"):
+        return np.asarray(x).tolist()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def write_json(path: pathlib.Path, obj: Any) -> None:
+    path.write_text(json.dumps(to_jsonable(obj), indent=2))
+
+
+def save_params(path: pathlib.Path, params: Any) -> pathlib.Path:
+    """Save a pytree of arrays with orbax (a checkpoint directory)."""
+    import orbax.checkpoint as ocp
+
+    path = pathlib.Path(path).resolve()
+    ckpt = ocp.StandardCheckpointer()
+    ckpt.save(path, params, force=True)
+    ckpt.wait_until_finished()
+    return path
+
+
+def load_params(path: pathlib.Path, like: Any) -> Any:
+    """Restore a pytree saved by ``save_params`` into the structure of ``like``."""
+    import orbax.checkpoint as ocp
+
+    return ocp.StandardCheckpointer().restore(pathlib.Path(path).resolve(), like)
+
+
+def stamp() -> str:
+    return time.strftime("%Y%m%d-%H%M%S")
