@@ -29,10 +29,10 @@ near-tied candidates under float32: (a) the reference's expected E at every cand
 one of the reference's candidates and scores within tolerance of the reference's best. The
 reference then replays the slot from that candidate (the only value injected into it).
 
-Known failure (documented behaviour asserted, JAX side to be fixed): the EA-UAV's speeding term
-of p_e (20) fires on steps of exactly t_f v_m, which [I-8]/[I-9] allow, because JAX judges them
-from float32 positions; see ``test_follower_step_at_exactly_vmax_is_not_speeding``. It shows up
-as ``extras['ea_reward']`` mismatches of mu_e * mu_2 in the patrol and best-response scenarios.
+EA speeding [I-9]: both sides judge it on the requested move, so no scripted or best-response
+follower ever pays the speeding term of p_e (20) (JAX used to judge it from float32 positions
+and flagged steps of exactly t_f v_m; ``test_follower_step_at_exactly_vmax_is_not_speeding``
+guards that regression).
 """
 
 from __future__ import annotations
@@ -385,9 +385,9 @@ def test_follower_step_at_exactly_vmax_is_not_speeding():
     """[I-8]/[I-9]: a move of exactly t_f v_m is allowed by (2b), so a patrolling EA-UAV (which
     moves by limit_step, never more than t_f v_m) must never pay the speeding term of p_e (20).
 
-    Default scenario (2 km area, t_f v_m = 100 m). Fails while the JAX side judges the EA step
-    from float32 positions: at ~1 km coordinates their rounding (~6e-5 m) makes a 100 m step
-    measure up to ~100.00007 m, beyond the 1e-6 relative tolerance of [I-8].
+    Default scenario (2 km area, t_f v_m = 100 m). A regression test: judged from float32
+    positions, at ~1 km coordinates their rounding (~6e-5 m) made a 100 m step measure up to
+    ~100.00007 m, beyond the 1e-6 relative tolerance of [I-8].
     """
     numbers, recs = records("big-patrol", 0)
     assert numbers["mu1"] == numbers["mu2"] == numbers["mu_e"] == 1.0

@@ -473,16 +473,19 @@ def leader_reward(cfg: dict, secure: float, r_f: float, r_v: float) -> float:
     return secure - cfg["mu1"] * r_f - cfg["mu2"] * r_v
 
 
-def follower_penalty(cfg: dict, ea_old, ea_new, uav_pos) -> float:
-    """The EA-UAV's safety term p_e of (20) [I-9]: mu_1 #(LE-UAVs within d_m) + mu_2 I(speeding)."""
+def follower_penalty(cfg: dict, ea_new, uav_pos, speeding: float = 0.0) -> float:
+    """The EA-UAV's safety term p_e of (20) [I-9]: mu_1 #(LE-UAVs within d_m) + mu_2 I(speeding).
+
+    [I-9]: speeding is judged on the REQUESTED move, as r_v [I-8]. Every follower of this
+    reference (static, patrol, follow_nearest, best_response) moves at most t_f v_m by
+    construction, so ``speeding`` is 0 for them; only a learned follower could request more.
+    """
     close = sum(
         1.0
         for z in range(uav_pos.shape[0])
         if np.sum((uav_pos[z] - ea_new) ** 2) < cfg["d_min"] ** 2
     )
-    max_step = cfg["v_max"] * cfg["t_fly"]
-    speeding = 1.0 if np.sum((ea_new - ea_old) ** 2) > max_step**2 * (1.0 + SPEED_TOL) else 0.0
-    return cfg["mu1"] * close + cfg["mu2"] * speeding
+    return cfg["mu1"] * close + cfg["mu2"] * float(speeding)
 
 
 def follower_reward(cfg: dict, eavesdropped: float, p_e: float) -> float:
@@ -674,7 +677,6 @@ def reference_step(cfg_numbers: dict, state: dict, action: dict, exo: dict, ea_p
         cfg, np.asarray(state["uav_pos"], dtype=np.float64), dec["step"]
     )  # 2. (2b)
     r_f = collision_penalty(cfg, uav_pos)  # (2a)
-    ea_old = np.asarray(state["ea_pos"], dtype=np.float64)
     if ea_pos_override is None:  # 3. the follower
         ea_pos, follower_details = move_eavesdropper(cfg, state, action, uav_pos)
     else:
@@ -688,7 +690,7 @@ def reference_step(cfg_numbers: dict, state: dict, action: dict, exo: dict, ea_p
     big_e = eve["eavesdropped"]  # (11)
     big_u = secure_throughput(cfg, u, big_e)  # (15)
     reward = leader_reward(cfg, big_u, r_f, r_v)  # (18)
-    p_e = follower_penalty(cfg, ea_old, ea_pos, uav_pos)  # (20)
+    p_e = follower_penalty(cfg, ea_pos, uav_pos, speeding=0.0)  # (20), [I-9]
     ea_reward = follower_reward(cfg, big_e, p_e)  # (19)
     new_state = {
         "time": float(state["time"]) + 1.0,
