@@ -149,6 +149,26 @@ def test_multi_output_shares_one_factor_and_equals_separate_conditionings():
     np.testing.assert_allclose(gpr.log_marginal_likelihood(FIXED, X, Y), total_lml, rtol=1e-10)
 
 
+def test_outputs_share_hyperparameters_fitted_on_the_summed_likelihood(buffer):
+    b, valid = buffer, buffer["valid"]
+    other = 5.0 * np.cos(0.5 * b["X"][:, 1]) + 0.2 * np.random.default_rng(8).normal(size=CAPACITY)
+    Y = np.stack([b["y"], other], axis=1)
+    Y_pad = np.where(valid[:, None], Y, np.nan)
+    joint = cold_fit(b["X_pad"], Y_pad, valid)
+    # Two copies of one output: the same objective per target, so the same fit.
+    twice = cold_fit(b["X_pad"], np.stack([b["y_pad"]] * 2, axis=1), valid)
+    once = cold_fit(b["X_pad"], b["y_pad"], valid)
+    for name in ("amplitude", "length_scale", "noise"):
+        np.testing.assert_allclose(
+            getattr(twice.params, name), getattr(once.params, name), rtol=1e-6
+        )
+    # The joint hyperparameters beat each output's own on the summed likelihood (24).
+    best = gpr.log_marginal_likelihood(joint.params, b["X_pad"], Y_pad, valid)
+    for k in range(2):
+        own = cold_fit(b["X_pad"], Y_pad[:, k], valid)
+        assert gpr.log_marginal_likelihood(own.params, b["X_pad"], Y_pad, valid) < best
+
+
 def test_fit_recovers_known_length_scale():
     X, y = sample_gp(
         np.random.default_rng(3), CAPACITY, length_scale=1.5, amplitude=2.0, noise_std=0.1

@@ -39,9 +39,9 @@ UPPER = (1e3, 1e2, 1e1)
 _LOG_LO = np.log(LOWER)
 _LOG_HI = np.log(UPPER)
 _LOG_2PI = math.log(2.0 * math.pi)
-# Length scales tried at a cold start, as fractions of the median pairwise distance:
+# Length scales tried at a cold start, in scaled inputs (unit spread per dimension):
 # the SE likelihood can have a short-l/low-noise and a long-l/high-noise optimum.
-_LENGTH_GRID = (1 / 32, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+_LENGTH_GRID = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0)
 
 
 @struct.dataclass
@@ -209,23 +209,21 @@ def _standardise(X, Y, m, units):
 
 
 def _cold_start(x: jax.Array, ys: jax.Array, m: jax.Array, r2: jax.Array) -> jax.Array:
-    """Data-driven log-parameters [3]: noise from nearest-neighbour differences,
-    length scale the best of a few fractions of the median pairwise distance."""
+    """Data-driven log-parameters [3]: noise from nearest-neighbour differences, length
+    scale the likeliest of `_LENGTH_GRID`. x [S, d], ys [S, K], m [S], r2 [S, S]."""
     pair = (m[:, None] * m[None, :] > 0) & ~jnp.eye(m.shape[0], dtype=bool)
-    median = jnp.nanmedian(jnp.where(pair, jnp.sqrt(r2), jnp.nan))
-    median = jnp.where(jnp.isfinite(median) & (median > 0), median, 1.0)
     nearest = jnp.argmin(jnp.where(pair, r2, jnp.inf), axis=1)
-    half_sq_diff = 0.5 * jnp.mean(jnp.square(ys - ys[nearest]), axis=1)  # [C]
+    half_sq_diff = 0.5 * jnp.mean(jnp.square(ys - ys[nearest]), axis=1)  # [S]
     noise = jnp.nanmedian(jnp.where(m > 0, half_sq_diff, jnp.nan))
     noise = jnp.clip(jnp.nan_to_num(noise, nan=0.1), LOWER[2], 0.5)
     amp2 = jnp.maximum(1.0 - noise, 0.1)
 
-    def candidate(frac):
-        return jnp.log(jnp.stack([amp2, frac * median, noise]))
+    def candidate(ell):
+        return jnp.log(jnp.stack([amp2, ell, noise]))
 
     grid = jnp.asarray(_LENGTH_GRID, dtype=x.dtype)
-    # lax.map, not vmap: one small Cholesky at a time (batched LAPACK is slow on 2 cores).
-    lml = jax.lax.map(lambda f: _lml(_params(candidate(f)), x, ys, m), grid)
+    # lax.map: one [S, S] factor in memory at a time.
+    lml = jax.lax.map(lambda ell: _lml(_params(candidate(ell)), x, ys, m), grid)
     best = jnp.argmax(jnp.where(jnp.isfinite(lml), lml, -jnp.inf))
     return jnp.clip(candidate(grid[best]), _LOG_LO, _LOG_HI)
 
@@ -238,7 +236,11 @@ def _maximise(log_p0: jax.Array, data: tuple, num_steps: int, tol: float) -> jax
     def objective(u):
         return _neg_lml(_bounded(u), data) / count
 
-    opt = optax.lbfgs()
+    # Armijo backtracking rather than optax's default zoom line search: on these smooth
+    # 3-parameter objectives it reaches the same optimum in as many evaluations, and
+    # halves the compile time of `fit`.
+    linesearch = optax.scale_by_backtracking_linesearch(max_backtracking_steps=20, store_grad=True)
+    opt = optax.lbfgs(linesearch=linesearch)
     value_and_grad = optax.value_and_grad_from_state(objective)
 
     def step(carry):
