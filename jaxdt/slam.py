@@ -77,7 +77,7 @@ class SlamConfig:
         check("ppo", isinstance(self.ppo, dict), "a dict of PPOConfig overrides")
         jaxdt.ScenarioConfig().replace(**self.scenario)  # validates the overrides now
 
-    def ppo_config(self, env_steps: int, log_keys=("secure_throughput", "mismatch")) -> ppo.PPOConfig:
+    def ppo_config(self, env_steps: int, log_keys=("secure_throughput", "mismatch", "bonus")) -> ppo.PPOConfig:
         base = dict(
             num_envs=64, num_steps=50, num_minibatches=8, num_epochs=4, gamma=0.95,
             actor_lr=3e-4, critic_lr=1e-3, ent_coef=0.003, reward_scale=0.2, hidden_sizes=(128, 128),
@@ -205,7 +205,9 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progres
     twin_env = TwinUAV(real_env.cfg)
     kappa = cfg.kappa if cfg.method == "dt-rppo" else 0.0
     pcfg = cfg.ppo_config(cfg.twin_timesteps)
-    pcfg = dataclasses.replace(pcfg, bonus_info_key="mismatch", bonus_coef=kappa)
+    # kappa enters as data (the twin's mismatch weights), not as a PPO constant: DT-PPO, DT-RPPO
+    # and every kappa share one compiled learner.
+    pcfg = dataclasses.replace(pcfg, bonus_info_key="bonus", bonus_coef=1.0)
     actor, critic, head = ppo.make_actor_critic(pcfg, real_env, real_params)
     deploy = _deploy_fn(real_env, pcfg, cfg.deploy_slots, cfg.delta_min, cfg.window)
     key = jax.random.PRNGKey(cfg.seed)
@@ -220,7 +222,7 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progres
     train = None
     history = {"method": cfg.method, "interactions": [], "secure_throughput": [], "throughput": [],
                "eavesdropped": [], "samples": [], "fit_s": [], "train_s": [], "twin_return": [],
-               "twin_mismatch": [], "channel_error_db": []}  # fmt: skip
+               "twin_mismatch": [], "twin_bonus": [], "channel_error_db": []}  # fmt: skip
     previous = None
     t_slot = jnp.zeros((), jnp.int32)
     interactions = 0
@@ -236,6 +238,7 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progres
             history[k].append(float(jnp.mean(metrics[k])))
         # intra-DT update
         twin, fit = fit_twin(buf, counts, prior, real_env.cfg, cfg, previous)
+        twin = twin.replace(kappa=jnp.asarray(kappa, jnp.float32))
         previous = fit
         history["samples"].append(fit["samples"])
         history["fit_s"].append(fit["fit_channel_s"] + fit["fit_motion_s"])
@@ -251,6 +254,7 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progres
         history["train_s"].append(time.perf_counter() - t0)
         history["twin_return"].append(float(out["metrics"]["episode_return"][-1]))
         history["twin_mismatch"].append(float(jnp.mean(out["metrics"]["mismatch"])))
+        history["twin_bonus"].append(float(jnp.mean(out["metrics"]["bonus"])))
         row = {k: v[-1] for k, v in history.items() if isinstance(v, list) and v}
         _print(cfg, f"[{cfg.method}] round {r + 1}/{cfg.rounds}: interactions {interactions:6d}  "
                     f"real secure throughput {row['secure_throughput']:7.3f} Mbit/slot  "

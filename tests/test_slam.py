@@ -37,14 +37,16 @@ def rppo_history():
     slam._CACHE.clear()
     ppo.make_train = guarded
     try:
-        return slam.run(slam.SlamConfig(method="dt-rppo", kappa=1.0, **{**TINY, "rounds": 3}))
+        rppo = slam.run(slam.SlamConfig(method="dt-rppo", **{**TINY, "rounds": 3}))
+        # DT-PPO is the same program with kappa = 0 as data: still no retrace
+        dtppo = slam.run(slam.SlamConfig(method="dt-ppo", **TINY))
     finally:
         ppo.make_train = real
-        slam._CACHE.clear()
+    return rppo, dtppo
 
 
 def test_rounds_count_interactions_and_fill_the_buffer(rppo_history):
-    h = rppo_history
+    h = rppo_history[0]
     assert h["interactions"] == [20 * 2, 40 * 2, 60 * 2]  # one per UAV report per slot
     assert h["samples"][0] > 0 and h["samples"][-1] >= h["samples"][0]
     for k in ("secure_throughput", "throughput", "eavesdropped", "channel_error_db", "twin_mismatch"):
@@ -53,13 +55,15 @@ def test_rounds_count_interactions_and_fill_the_buffer(rppo_history):
 
 
 def test_more_samples_make_a_better_twin(rppo_history):
-    err = rppo_history["channel_error_db"]
+    err = rppo_history[0]["channel_error_db"]
     assert err[-1] < err[0]
 
 
-def test_dt_ppo_has_no_bonus_and_ideal_ppo_runs():
-    h = slam.run(slam.SlamConfig(method="dt-ppo", **TINY))
+def test_dt_ppo_has_no_bonus_and_ideal_ppo_runs(rppo_history):
+    h = rppo_history[1]
     assert len(h["secure_throughput"]) == 2
+    assert float(h["twin"].kappa) == 0.0 and float(rppo_history[0]["twin"].kappa) == 2.0
+    assert all(b == 0.0 for b in h["twin_bonus"]) and all(b > 0 for b in rppo_history[0]["twin_bonus"])
     ideal = slam.run(slam.SlamConfig(method="ideal-ppo", **TINY))
     assert ideal["interactions"][-1] % 2 == 0 and np.isfinite(ideal["secure_throughput"]).all()
     s = slam.summary(h)

@@ -154,6 +154,10 @@ class SecureUAV(Environment):
         )
 
     # --- hooks: what the twin replaces by its models -------------------------------------------
+    def bonus(self, mismatch: jax.Array, params: EnvParams) -> jax.Array:
+        """RPPO's exploration bonus kappa * c (27); the real env has no model, so none."""
+        return jnp.zeros_like(mismatch)
+
     def initial_gains_db(self, world: World, uav_pos, params: EnvParams) -> jax.Array:
         """G2U gains (dB) [Q, Z] the UAVs measure at take-off (fading-free)."""
         shadow = g2u_shadowing(world, uav_pos)
@@ -193,6 +197,7 @@ class SecureUAV(Environment):
         info = {k: extras[k] for k in INFO_KEYS}
         info["ea_reward"] = extras["ea_reward"]
         info["mismatch"] = extras["mismatch"]
+        info["bonus"] = extras["bonus"]
         obs = self.get_obs(new_state, params)
         return obs, new_state, extras["reward"], jnp.asarray(False), info
 
@@ -240,6 +245,7 @@ class SecureUAV(Environment):
             "ea_reward": physics.follower_reward(out.eavesdropped, p_e, params.mu_e),
             # c(x^(t)|f_t) of (26) at the states this step used; 0 in the real env (RPPO, (27))
             "mismatch": ch_mismatch + ea_mismatch,
+            "bonus": self.bonus(ch_mismatch + ea_mismatch, params),
         }
         return new_state, out, extras
 

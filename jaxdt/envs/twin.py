@@ -7,7 +7,7 @@
   arrival_rate -> the demand posterior's mean rate.
 Everything else, (4)-(18) included, is ``jaxdt.envs.network.run_slot``, shared with the real env.
 Each step reports the model mismatch c(x^(t)|f_t) (26), the GP predictive variance at the states
-the step used, as ``info["mismatch"]`` for RPPO (27). The models live in ``params.twin``: a new
+the step used, as ``info["mismatch"]``, and RPPO's bonus kappa * c (27) as ``info["bonus"]``. The models live in ``params.twin``: a new
 twin (new buffer, new fit) is new data, not a new compile.
 """
 
@@ -31,8 +31,9 @@ class TwinModel:
     channel: models.ChannelMap
     motion: models.MotionModel
     demand: models.DemandPosterior
-    channel_weight: jax.Array = 1.0
+    channel_weight: jax.Array = 1.0  # relative weights of the two variance terms in c
     motion_weight: jax.Array = 1.0
+    kappa: jax.Array = 0.0  # RPPO's kappa (27): info["bonus"] = kappa * c; 0 = DT-PPO
 
 
 class TwinUAV(SecureUAV):
@@ -65,6 +66,9 @@ class TwinUAV(SecureUAV):
     @property
     def default_params(self) -> EnvParams:
         return self.make_params(self.cfg)
+
+    def bonus(self, mismatch: jax.Array, params: EnvParams) -> jax.Array:
+        return params.twin.kappa * mismatch
 
     # --- hooks --------------------------------------------------------------------------------
     def initial_gains_db(self, world, uav_pos, params: EnvParams) -> jax.Array:
