@@ -168,6 +168,7 @@ def test_twin_reset_step_shapes_and_info_names():
     assert reward.shape == () and terminated.dtype == jnp.bool_ and truncated.dtype == jnp.bool_
     chex.assert_tree_all_finite((obs, reward, {k: info[k] for k in TWIN_KEYS}))
     assert float(info["mismatch"]) > 0.0  # the twin is uncertain somewhere; the real env reports 0
+    assert float(info["bonus"]) == pytest.approx(float(params.twin.kappa) * float(info["mismatch"]))
 
 
 @SETTINGS
