@@ -103,17 +103,19 @@ def bench_gpr(P, y, P_test, truth, repeats, fit_subset=512):
     model32 = gpr.astype(model, jnp.float32)
     Q32 = jnp.asarray(Q, jnp.float32)
     _, q32 = timed(lambda: gpr.predict(model32, Q32), repeats + 1)
-    p = model.params
+    p, x_scale, y_std = jax.tree.map(np.asarray, (model.params, model.x_scale, model.y_std))
     return {
+        "fit_options": {"fit_subset": subset},
         "build_s": float(np.median(warm)),
+        "build_s_min": float(np.min(warm)),
         "build_s_all": warm,
         "build_first_call_s": first[0],
         "rel_error": relative_error(truth, np.asarray(mean)),
         "lml": gpr.log_marginal_likelihood(model, P, y),
         "hyperparameters": {
-            "amplitude_db": float(p.amplitude * model.y_std[0]),
-            "length_scale_m": float(p.length_scale * model.x_scale),
-            "noise_std_db": float(np.sqrt(p.noise) * model.y_std[0]),
+            "amplitude_db": float(p.amplitude * y_std[0]),
+            "length_scale_m": float(p.length_scale * x_scale),
+            "noise_std_db": float(np.sqrt(p.noise) * y_std[0]),
         },
         "query_per_s_float64": QUERIES / float(np.median(q64[1:])),
         "query_per_s_float32": QUERIES / float(np.median(q32[1:])),
@@ -134,7 +136,8 @@ def bench_sklearn(P, y, P_test, truth, repeats, raw_inputs=False):
         model = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=0)
         return model.fit(prep(P), y)
 
-    model, times = timed(build, repeats if P.shape[0] <= 300 else 1)  # slow: once when large
+    m = P.shape[0]
+    model, times = timed(build, repeats if m <= 300 else 2 if m <= TARGET_SIZE else 1)  # slow
     Q = np.random.default_rng(1).uniform(0, AREA_M, (QUERIES, 2))
     _, q = timed(lambda: model.predict(prep(Q), return_std=True), 2)
     k = model.kernel_
@@ -144,6 +147,7 @@ def bench_sklearn(P, y, P_test, truth, repeats, raw_inputs=False):
     params = gpr.GPParams(amplitude=np.sqrt(amp2), length_scale=ell_scaled, noise=noise)
     return {
         "build_s": float(np.median(times)),
+        "build_s_min": float(np.min(times)),
         "build_s_all": times,
         "rel_error": relative_error(truth, model.predict(prep(P_test))),
         "lml": gpr.log_marginal_likelihood(params, P, y),
@@ -158,8 +162,9 @@ def bench_sklearn(P, y, P_test, truth, repeats, raw_inputs=False):
 
 
 def bench_gpr_full(P, y, P_test, truth, repeats):
-    """jaxdt.twin.gpr with hyperparameters fitted on all points (sizes up to EXACT_UP_TO)."""
-    if P.shape[0] > EXACT_UP_TO:
+    """jaxdt.twin.gpr with hyperparameters fitted on all points, at sizes where that
+    differs from "gpr" (above its 512-point subset) up to EXACT_UP_TO."""
+    if not 512 < P.shape[0] <= EXACT_UP_TO:
         return None
     return bench_gpr(P, y, P_test, truth, 1, fit_subset=None)
 
@@ -214,6 +219,7 @@ def summary(methods):
             {
                 "m": r["m"],
                 "speedup": s["build_s"] / r["build_s"],
+                "speedup_best_of_each": s["build_s_min"] / r["build_s_min"],
                 "speedup_first_call": s["build_s"] / r["build_first_call_s"],
                 "lml_gpr": r["lml"],
                 "lml_sklearn": s["lml"],
@@ -233,19 +239,25 @@ def summary(methods):
 
 def plot(methods, path):
     fig, (ax_t, ax_e) = plt.subplots(1, 2, figsize=(10, 4))
+    styles = iter(["o-", "s--", "^-.", "D:"] * 2)  # the GPR errors coincide: keep them visible
     for name, method in methods.items():
         res = method["results"]
         if not res:
             continue
         m = [r["m"] for r in res]
-        (line,) = ax_t.plot(m, [r["build_s"] for r in res], "o-", label=method["label"])
+        style = next(styles)
+        (line,) = ax_t.plot(m, [r["build_s"] for r in res], style, label=method["label"])
+        if "build_s_all" in res[0]:  # the spread of repeats: the machine is shared
+            lo = [min(r["build_s_all"]) for r in res]
+            hi = [max(r["build_s_all"]) for r in res]
+            ax_t.fill_between(m, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
         if "build_first_call_s" in res[0]:
             first = [r["build_first_call_s"] for r in res]
             ax_t.plot(
                 m, first, "x:", color=line.get_color(), label=f"{name}: first call (compiles)"
             )
-        ax_e.plot(m, [100 * r["rel_error"] for r in res], "o-", label=method["label"])
-    ax_t.set(xscale="log", yscale="log", xlabel="|M| (samples)", ylabel="build time (s)")
+        ax_e.plot(m, [100 * r["rel_error"] for r in res], style, label=method["label"])
+    ax_t.set(xscale="log", yscale="log", xlabel="|M| (samples)", ylabel="build time (s), median")
     ax_t.set_title("(a) time to build the channel model")
     ax_e.set(xscale="log", xlabel="|M| (samples)", ylabel="relative error (%)")
     ax_e.set_title("(b) modelling error")
@@ -262,7 +274,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help=f"sizes {QUICK_SIZES}")
     parser.add_argument("--sizes", type=int, nargs="+", help=f"default {SIZES}")
-    parser.add_argument("--repeats", type=int, default=3, help="timed builds per size (warm)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed warm builds per size")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--sklearn-raw-inputs", action="store_true", help="sklearn on metres")
     parser.add_argument("--out", type=Path, default=RESULTS)
