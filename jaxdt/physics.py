@@ -132,18 +132,21 @@ def eavesdropper_gu_rates(
     noise: jax.Array,
     bandwidth_hz: jax.Array,
 ) -> jax.Array:
-    """R_{q,e} (6) with GU interference I_{q,e} and jamming G_{q,e} (7). -> [Q] Mbit/s.
+    """R_{q,e} (6) with GU interference I_{q,e} and jamming G_{q,e} (7). -> [..., Q] Mbit/s.
 
-    x: [Q, Z]; gain_e: [Q] |h_{q,e}|^2; jam: [Z] psi; jam_gain_e: [Z] |h_{j,e}|^2 (LoS).
+    x: [Q, Z] (one-hot rows or zero, by (1)); gain_e: [..., Q] |h_{q,e}|^2; jam: [Z] psi;
+    jam_gain_e: [..., Z] |h_{j,e}|^2 (LoS). Leading axes of the gains are EA positions (the best
+    response evaluates many at once, as matrix products).
     I_{q,e}: GUs on the same UAV channel as q, received at the EA-UAV (as (5), receiver e).
     G_{q,e} = sum_{j != z} psi_j p_j |h_{j,e}|^2: jammers are broadband and a serving UAV never
     jams, so j != z is automatic.
     """
-    rx = x * (p_gu * gain_e)[:, None]  # [Q, Z]
-    interference = jnp.sum((jnp.sum(rx, axis=0, keepdims=True) - rx) * x, axis=1)  # [Q]
-    jamming = jnp.sum(jam * p_jam * jam_gain_e)  # (7)
-    scheduled = jnp.sum(x, axis=1)  # 0/1 by (1)
-    return scheduled * rate_mbps(p_gu * gain_e, noise + interference + jamming, bandwidth_hz)
+    rx = p_gu * gain_e  # [..., Q]
+    scheduled = jnp.sum(x, axis=1)  # [Q], 0/1 by (1)
+    # power on each UAV's channel, back onto its GUs, minus the GU's own signal
+    interference = (rx @ x) @ x.T - rx * scheduled
+    jamming = jnp.sum(jam * p_jam * jam_gain_e, axis=-1, keepdims=True)  # (7)
+    return scheduled * rate_mbps(rx, noise + interference + jamming, bandwidth_hz)
 
 
 # --- forwarding sub-slot: (9)-(10) -----------------------------------------------------------------
@@ -171,15 +174,15 @@ def eavesdropper_u2u_rates(
     noise: jax.Array,
     bandwidth_hz: jax.Array,
 ) -> jax.Array:
-    """S_{z,e} (10): I_{z,e} from UAVs on the same receiver's channel, G_{z,e} as (7). -> [Z].
+    """S_{z,e} (10): I_{z,e} from UAVs on the same receiver's channel, G_{z,e} as (7). -> [..., Z].
 
-    phi: [Z, F]; gain_e: [Z] |h_{z,e}|^2 (LoS); jam, jam_gain_e: [Z].
+    phi: [Z, F] (one-hot rows or zero, by (1)); gain_e, jam_gain_e: [..., Z] (LoS); jam: [Z].
     """
-    rx = phi * (p_uav * gain_e)[:, None]  # [Z, F]
-    interference = jnp.sum((jnp.sum(rx, axis=0, keepdims=True) - rx) * phi, axis=1)
-    jamming = jnp.sum(jam * p_jam * jam_gain_e)
-    sending = jnp.sum(phi, axis=1)
-    return sending * rate_mbps(p_uav * gain_e, noise + interference + jamming, bandwidth_hz)
+    rx = p_uav * gain_e  # [..., Z]
+    sending = jnp.sum(phi, axis=1)  # [Z]
+    interference = (rx @ phi) @ phi.T - rx * sending
+    jamming = jnp.sum(jam * p_jam * jam_gain_e, axis=-1, keepdims=True)
+    return sending * rate_mbps(rx, noise + interference + jamming, bandwidth_hz)
 
 
 def leaked(sent: jax.Array, link_rate: jax.Array, eve_rate: jax.Array) -> jax.Array:
@@ -193,8 +196,10 @@ def leaked(sent: jax.Array, link_rate: jax.Array, eve_rate: jax.Array) -> jax.Ar
 
 
 def total_eavesdropped(leak_gu: jax.Array, leak_uav: jax.Array) -> jax.Array:
-    """E(t) (11) = sum_q t_c R_{q,e} + sum_z t_r S_{z,e}, in bits actually intercepted [I-5, I-6]."""
-    return jnp.sum(leak_gu) + jnp.sum(leak_uav)
+    """E(t) (11) = sum_q t_c R_{q,e} + sum_z t_r S_{z,e}, in bits actually intercepted [I-5, I-6].
+
+    leak_gu: [..., Q], leak_uav: [..., Z] -> [...]."""
+    return jnp.sum(leak_gu, axis=-1) + jnp.sum(leak_uav, axis=-1)
 
 
 # --- queues and buffers: (12)-(13) -----------------------------------------------------------------

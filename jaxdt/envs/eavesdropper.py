@@ -49,35 +49,20 @@ def expected_eavesdropping(
     candidates: jax.Array,
     world: World,
     uav_pos: jax.Array,
-    plan: network.SlotOutcome,
+    plan: network.LeaderPlan,
     dec: Decoded,
     params: EnvParams,
 ) -> jax.Array:
     """E(t) (11) the EA-UAV expects at each candidate position, given the LE-UAVs' plan. -> [C].
 
     The LE-side quantities (what is sent, at which rate) do not depend on where the EA-UAV is,
-    so they are computed once (``plan``); per candidate only the EA's own links are evaluated.
+    so they are computed once (``plan``); the candidates are a leading axis of the EA's own
+    links, evaluated together as matrix products (no per-candidate loop or vmap).
     """
-    p_gu = physics.dbm_to_watt(params.gu_power_dbm)
-    p_uav = physics.dbm_to_watt(params.uav_power_dbm)
-    p_jam = physics.dbm_to_watt(params.jamming_power_dbm)
-    noise = physics.dbm_to_watt(params.noise_dbm)
-    g2e = path_loss_gain(candidates, world.gu_pos, params)  # [Q, C]
-    u2e = physics.u2u_gain(uav_pos, candidates, 0.0, params.ref_gain_db, params.alpha_u2u)  # [Z, C]
-    x = (plan.collected > 0).astype(jnp.float32)
-    phi = dec.phi * (plan.sent > 0)[:, None]
-    collected_q = jnp.sum(plan.collected, axis=1)
-    rate_q = jnp.sum(plan.rate_gu, axis=1)
-    rate_z = jnp.sum(plan.rate_uu, axis=1)
-
-    def at(g_e, u_e):
-        r_e = physics.eavesdropper_gu_rates(x, g_e, dec.jam, u_e, p_gu, p_jam, noise, params.bandwidth_hz)
-        s_e = physics.eavesdropper_u2u_rates(phi, u_e, dec.jam, u_e, p_uav, p_jam, noise, params.bandwidth_hz)
-        return physics.total_eavesdropped(
-            physics.leaked(collected_q, rate_q, r_e), physics.leaked(plan.sent, rate_z, s_e)
-        )
-
-    return jax.vmap(at, in_axes=(1, 1))(g2e, u2e)
+    g2e = path_loss_gain(candidates, world.gu_pos, params).T  # [C, Q]
+    u2e = physics.u2u_gain(candidates, uav_pos, 0.0, params.ref_gain_db, params.alpha_u2u)  # [C, Z]
+    _, _, leak_gu, leak_uav = network.eavesdropper_side(plan, dec.jam, g2e, u2e, params)
+    return physics.total_eavesdropped(leak_gu, leak_uav)
 
 
 def clip_to_area(pos: jax.Array, params: EnvParams) -> jax.Array:
@@ -100,9 +85,8 @@ def best_response(
     Candidates closer than d_m to a LE-UAV are dominated by any that are not (2a).
     """
     max_step = params.v_max * params.t_fly
-    plan = network.run_slot(
-        queue, buffer, dec, mean_channels(world, uav_pos, ea_pos, params, bs_pos), jnp.zeros_like(queue), params
-    )
+    ch = mean_channels(world, uav_pos, ea_pos, params, bs_pos)
+    plan = network.leader_side(queue, buffer, dec, ch.g2u, ch.u2f, params)
 
     def score(cands):
         e = expected_eavesdropping(cands, world, uav_pos, plan, dec, params)

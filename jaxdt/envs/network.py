@@ -60,6 +60,59 @@ def link_gains(uav_pos, ea_pos, params: EnvParams, bs_pos) -> tuple[jax.Array, j
     return u2f, u2e
 
 
+@struct.dataclass
+class LeaderPlan:
+    """The LE-UAVs' side of a slot, which does not depend on where the EA-UAV is.
+
+    x [Q, Z] and phi [Z, F]: the links that carry data; rate_gu [Q, Z], rate_uu [Z, F]; collected
+    [Q, Z]; after_collection [Z] D_z + collected; sent, relayed_in [Z].
+    """
+
+    x: jax.Array
+    phi: jax.Array
+    rate_gu: jax.Array
+    rate_uu: jax.Array
+    collected: jax.Array
+    after_collection: jax.Array
+    sent: jax.Array
+    relayed_in: jax.Array
+
+
+def leader_side(queue, buffer, dec: Decoded, g2u, u2f, params: EnvParams) -> LeaderPlan:
+    """Collection (4)-(5) then forwarding (9) of one slot. queue [Q], buffer [Z], g2u [Q, Z], u2f [Z, F].
+
+    Nodes with nothing to send stay silent and cause no interference [I-4].
+    """
+    p_gu = physics.dbm_to_watt(params.gu_power_dbm)
+    p_uav = physics.dbm_to_watt(params.uav_power_dbm)
+    noise = physics.dbm_to_watt(params.noise_dbm)
+    x = dec.x * (queue > 0)[:, None]
+    rate_gu = physics.gu_uav_rates(x, g2u, p_gu, noise, params.bandwidth_hz)
+    collected = physics.gu_collection(queue, x, rate_gu, params.t_collect)
+    after_collection = buffer + jnp.sum(collected, axis=0)
+    phi = dec.phi * (after_collection > 0)[:, None]
+    rate_uu = physics.u2u_rates(phi, u2f, p_uav, noise, params.bandwidth_hz)
+    sent, relayed_in = physics.uav_forwarding(after_collection, phi, rate_uu, params.t_relay)
+    return LeaderPlan(x, phi, rate_gu, rate_uu, collected, after_collection, sent, relayed_in)
+
+
+def eavesdropper_side(plan: LeaderPlan, jam, g2e, u2e, params: EnvParams):
+    """R_{q,e} (6)-(7), S_{z,e} (10) and the leaked Mbit [I-5] of a plan.
+
+    g2e: [..., Q], u2e: [..., Z]; leading axes = EA positions. -> (R_e, S_e, leak_gu, leak_uav).
+    """
+    p_gu = physics.dbm_to_watt(params.gu_power_dbm)
+    p_uav = physics.dbm_to_watt(params.uav_power_dbm)
+    p_jam = physics.dbm_to_watt(params.jamming_power_dbm)
+    noise = physics.dbm_to_watt(params.noise_dbm)
+    bw = params.bandwidth_hz
+    rate_gu_e = physics.eavesdropper_gu_rates(plan.x, g2e, jam, u2e, p_gu, p_jam, noise, bw)
+    rate_uu_e = physics.eavesdropper_u2u_rates(plan.phi, u2e, jam, u2e, p_uav, p_jam, noise, bw)
+    leak_gu = physics.leaked(jnp.sum(plan.collected, axis=1), jnp.sum(plan.rate_gu, axis=1), rate_gu_e)
+    leak_uav = physics.leaked(plan.sent, jnp.sum(plan.rate_uu, axis=1), rate_uu_e)
+    return rate_gu_e, rate_uu_e, leak_gu, leak_uav
+
+
 def run_slot(
     queue: jax.Array,
     buffer: jax.Array,
@@ -70,44 +123,25 @@ def run_slot(
 ) -> SlotOutcome:
     """The slot after the flight: collect (t_c), forward (t_r), update queues and buffers.
 
-    queue [Q] W_q(t); buffer [Z] D_z(t); arrivals [Q] d_q (Mbit). Nodes with nothing to send
-    stay silent and cause no interference [I-4].
+    queue [Q] W_q(t); buffer [Z] D_z(t); arrivals [Q] d_q (Mbit).
     """
-    p_gu = physics.dbm_to_watt(params.gu_power_dbm)
-    p_uav = physics.dbm_to_watt(params.uav_power_dbm)
-    p_jam = physics.dbm_to_watt(params.jamming_power_dbm)
-    noise = physics.dbm_to_watt(params.noise_dbm)
-    bw = params.bandwidth_hz
-
-    # collection sub-slot t_c: (4)-(7)
-    x = dec.x * (queue > 0)[:, None]
-    rate_gu = physics.gu_uav_rates(x, ch.g2u, p_gu, noise, bw)
-    rate_gu_e = physics.eavesdropper_gu_rates(x, ch.g2e, dec.jam, ch.u2e, p_gu, p_jam, noise, bw)
-    collected = physics.gu_collection(queue, x, rate_gu, params.t_collect)
-    collected_q = jnp.sum(collected, axis=1)
-    leak_gu = physics.leaked(collected_q, jnp.sum(rate_gu, axis=1), rate_gu_e)
-    after_collection = buffer + jnp.sum(collected, axis=0)
-
-    # forwarding sub-slot t_r: (9)-(10)
-    phi = dec.phi * (after_collection > 0)[:, None]
-    rate_uu = physics.u2u_rates(phi, ch.u2f, p_uav, noise, bw)
-    rate_uu_e = physics.eavesdropper_u2u_rates(phi, ch.u2e, dec.jam, ch.u2e, p_uav, p_jam, noise, bw)
-    sent, relayed_in = physics.uav_forwarding(after_collection, phi, rate_uu, params.t_relay)
-    leak_uav = physics.leaked(sent, jnp.sum(rate_uu, axis=1), rate_uu_e)
-
+    plan = leader_side(queue, buffer, dec, ch.g2u, ch.u2f, params)
+    rate_gu_e, rate_uu_e, leak_gu, leak_uav = eavesdropper_side(plan, dec.jam, ch.g2e, ch.u2e, params)
     # accounting: (11)-(15)
-    new_buffer, dropped = physics.uav_buffer_update(after_collection, sent, relayed_in, params.uav_buffer_mbit)
-    new_queue = physics.gu_queue_update(queue, collected_q, arrivals)
-    u = physics.bs_throughput(phi, sent)
+    new_buffer, dropped = physics.uav_buffer_update(
+        plan.after_collection, plan.sent, plan.relayed_in, params.uav_buffer_mbit
+    )
+    new_queue = physics.gu_queue_update(queue, jnp.sum(plan.collected, axis=1), arrivals)
+    u = physics.bs_throughput(plan.phi, plan.sent)
     e = physics.total_eavesdropped(leak_gu, leak_uav)
     return SlotOutcome(
-        rate_gu=rate_gu,
+        rate_gu=plan.rate_gu,
         rate_gu_e=rate_gu_e,
-        rate_uu=rate_uu,
+        rate_uu=plan.rate_uu,
         rate_uu_e=rate_uu_e,
-        collected=collected,
-        sent=sent,
-        relayed_in=relayed_in,
+        collected=plan.collected,
+        sent=plan.sent,
+        relayed_in=plan.relayed_in,
         leak_gu=leak_gu,
         leak_uav=leak_uav,
         queue=new_queue,

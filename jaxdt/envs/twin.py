@@ -61,6 +61,11 @@ class TwinUAV(SecureUAV):
         """Params with the twin's models; the real world is blanked so nothing hidden leaks in."""
         params = super().make_params(cfg)
         blank = jax.tree.map(jnp.zeros_like, params.world)
+        if twin is not None:  # weights as float32 arrays: a Python float would be another jit key
+            f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+            twin = twin.replace(
+                channel_weight=f32(twin.channel_weight), motion_weight=f32(twin.motion_weight), kappa=f32(twin.kappa)
+            )
         return params.replace(world=blank, twin=twin)
 
     @property

@@ -105,7 +105,7 @@ def interpolation_error(cmap: ChannelMap, model, area_size: float, num: int = 20
 
 @struct.dataclass
 class MotionModel:
-    """GPR of the EA-UAV's one-slot displacement (m) given (its position, the LE-UAVs' positions)/area.
+    """GPR of the EA-UAV's one-slot displacement (m) given its position and the LE-UAVs' offsets.
 
     gp: a float32 GPModel over inputs [2 + 2Z] with outputs [2].
     """
@@ -114,9 +114,11 @@ class MotionModel:
 
 
 def motion_inputs(ea_pos: jax.Array, uav_pos: jax.Array, area_size) -> jax.Array:
-    """[..., 2], [..., Z, 2] -> [..., 2 + 2Z] normalised GP inputs."""
-    flat = uav_pos.reshape(uav_pos.shape[:-2] + (-1,))
-    return jnp.concatenate([ea_pos, flat], axis=-1) / area_size
+    """[..., 2], [..., Z, 2] -> [..., 2 + 2Z] GP inputs: the EA's position and the LE-UAVs'
+    offsets from it, over the area size. Offsets, because a pursuer's motion depends on where the
+    others are relative to it (absolute coordinates made the GP barely beat zero motion)."""
+    offsets = (uav_pos - ea_pos[..., None, :]).reshape(uav_pos.shape[:-2] + (-1,))
+    return jnp.concatenate([ea_pos, offsets], axis=-1) / area_size
 
 
 def fit_motion(ea_pos, uav_pos, ea_next, mask, area_size: float, **gp_options) -> MotionModel:
