@@ -215,7 +215,6 @@ def compiled(group: str):
         dec = actions.decode(action, params)
         bs = bs_position(params)
         ch = eavesdropper.mean_channels(state.world, uav_pos, state.ea_pos, params, bs)
-        zero = jnp.zeros_like(state.queue)
         plan = network.leader_side(state.queue, state.buffer, dec, ch.g2u, ch.u2f, params)
         cands = jnp_candidates(state.ea_pos, params, offsets, cfg.ea_rings, cfg.ea_angles)
         return eavesdropper.expected_eavesdropping(cands, state.world, uav_pos, plan, dec, params)

@@ -9,13 +9,12 @@ gymnax stays a test-only dependency (it pulls gymnasium and seaborn).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from functools import partial
 from typing import Any
 
 import jax
 import jax.numpy as jnp
-
-from abc import ABC, abstractmethod
 
 
 class Environment(ABC):

@@ -22,7 +22,6 @@ from flax import struct
 
 from jaxdt.twin import gpr
 
-
 # --- channel map -----------------------------------------------------------------------------
 
 
