@@ -47,7 +47,7 @@ class SlamConfig:
     rounds: int = 6
     deploy_slots: int = 100  # real slots per round (x Z interactions)
     twin_timesteps: int = 60_000  # PPO env steps in the twin per round
-    kappa: float = 2.0  # RPPO weight of the mismatch bonus (27); forced to 0 for dt-ppo
+    kappa: float = 0.5  # RPPO weight of the mismatch bonus (27); forced to 0 for dt-ppo
     buffer_capacity: int = 1024
     delta_min: float = 25.0  # fusion radius (m) of (21)
     window: int = 2000  # H_t, slots kept in the buffer

@@ -62,7 +62,7 @@ def test_more_samples_make_a_better_twin(rppo_history):
 def test_dt_ppo_has_no_bonus_and_ideal_ppo_runs(rppo_history):
     h = rppo_history[1]
     assert len(h["secure_throughput"]) == 2
-    assert float(h["twin"].kappa) == 0.0 and float(rppo_history[0]["twin"].kappa) == 2.0
+    assert float(h["twin"].kappa) == 0.0 and float(rppo_history[0]["twin"].kappa) == 0.5
     assert all(b == 0.0 for b in h["twin_bonus"]) and all(b > 0 for b in rppo_history[0]["twin_bonus"])
     ideal = slam.run(slam.SlamConfig(method="ideal-ppo", **TINY))
     assert ideal["interactions"][-1] % 2 == 0 and np.isfinite(ideal["secure_throughput"]).all()
