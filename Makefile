@@ -23,7 +23,7 @@ run: install
 
 # Every test has a per-test timeout (pyproject); the whole suite is bounded too so a hang fails fast.
 test: install-test
-	timeout 40m $(BIN)/python -m pytest -q -x --timeout=600 tests
+	timeout 40m $(BIN)/python -m pytest -q --timeout=600 tests
 
 bench: install
 	$(BIN)/python benchmarks/env_throughput.py
