@@ -43,6 +43,7 @@ def final_return(metrics, last=10):
         ("hidden_sizes", ()),
         ("activation", "gelu"),
         ("log_every", -1),
+        ("bonus_coef", 0.5),  # without a bonus_info_key
         ("num_minibatches", 3),  # does not divide 4 * 128
         ("total_timesteps", 100),  # less than one batch
     ],
@@ -263,7 +264,10 @@ def test_bonus_logging_masks_and_truncation_bootstrap(capfd):
         env_params,
         action_mask_fn=lambda state, params: {"choice": jnp.array([True, True, False])},
     )
-    out = jax.jit(jax.vmap(train))(jax.random.split(jax.random.PRNGKey(0), 2))
+    # Env params passed to train are traced (a refitted twin reuses the compile).
+    out = jax.jit(jax.vmap(train, in_axes=(0, None)))(
+        jax.random.split(jax.random.PRNGKey(0), 2), env_params
+    )
     m = jax.tree.map(np.asarray, out["metrics"])
     assert m["took_2"].shape == (2, cfg.num_updates) and (m["took_2"] == 0).all()  # masked
     assert (m["choice"][:, -10:].mean(1) < 0.05).all(), m["choice"][:, -10:]  # bonus avoids 1

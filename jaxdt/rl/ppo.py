@@ -98,6 +98,11 @@ class PPOConfig:
         check("init_log_std", -5.0 <= self.init_log_std <= 2.0, "in [-5, 2]")
         check("reward_scale", math.isfinite(self.reward_scale) and self.reward_scale > 0, "> 0")
         check("bonus_coef", math.isfinite(self.bonus_coef), "finite")
+        check(
+            "bonus_coef",
+            self.bonus_coef == 0.0 or self.bonus_info_key is not None,
+            "0 unless bonus_info_key names the info entry it weights",
+        )
         check("log_info_keys", isinstance(self.log_info_keys, tuple), "a tuple of strings")
         check("log_every", isinstance(self.log_every, int) and self.log_every >= 0, ">= 0")
         check(
@@ -155,12 +160,32 @@ class TrainState:
 
 @struct.dataclass
 class EpisodeStats:
-    """Running episode bookkeeping (environment reward, not the shaped one)."""
+    """Running episode bookkeeping (environment reward, not the shaped one).
+
+    Sums over the episodes finished in the current rollout ride in the carry (cheaper than
+    per-step outputs) and are reset after each update.
+    """
 
     returns: jax.Array  # [num_envs] return of the episode in progress
     lengths: jax.Array  # [num_envs] int32
+    finished: jax.Array  # [] int32 episodes finished in this rollout
+    return_sum: jax.Array  # [] their summed return
+    length_sum: jax.Array  # [] their summed length
     last_return: jax.Array  # [] mean return of the last update that finished an episode
     last_length: jax.Array  # []
+
+    @classmethod
+    def zeros(cls, num_envs: int) -> EpisodeStats:
+        f32, i32 = jnp.float32, jnp.int32
+        return cls(
+            returns=jnp.zeros(num_envs, f32),
+            lengths=jnp.zeros(num_envs, i32),
+            finished=jnp.zeros((), i32),
+            return_sum=jnp.zeros((), f32),
+            length_sum=jnp.zeros((), f32),
+            last_return=jnp.zeros((), f32),
+            last_length=jnp.zeros((), f32),
+        )
 
 
 @struct.dataclass
@@ -173,7 +198,9 @@ class RunnerState:
     rng: jax.Array
     update: jax.Array  # [] int32, completed PPO updates
     episodes: EpisodeStats
-    env_params: Any = None  # traced, so a new twin (new params values) reuses the compile
+    # Env params passed to ``train`` (traced: new values, e.g. a refitted twin, reuse the
+    # compile); None = the ``env_params`` given to ``make_train``, kept as compile-time constants.
+    env_params: Any = None
 
 
 class Transition(NamedTuple):
@@ -188,9 +215,6 @@ class Transition(NamedTuple):
     truncated: jax.Array  # [N] bool: time limit, bootstrap from final_obs
     final_obs: jax.Array  # [N, obs_dim] next observation before any auto-reset
     mask: Any  # action mask the action was sampled under (None without masks)
-    episode_return: jax.Array  # [N] return of an episode that ended here, else 0
-    episode_length: jax.Array  # [N]
-    done: jax.Array  # [N] bool: terminated or truncated
     info: dict  # the config.log_info_keys entries, [N, ...]
 
 
@@ -308,8 +332,8 @@ def make_train(
     unbatched) masks categorical actions. ``metrics`` are arrays [num_updates]: episode_return
     and episode_length (mean over episodes finished in the update, the previous value carried
     forward, 0 before the first), episodes (how many finished), timesteps; actor_loss,
-    value_loss, entropy, approx_kl, clip_fraction of the *updated* networks on the update's
-    whole batch (against the rollout policy and critic); one entry per ``config.log_info_keys``
+    value_loss, entropy, approx_kl, clip_fraction of the *updated* networks on a random
+    minibatch of the update (against the rollout policy and critic); one per ``log_info_keys``
     (mean over the rollout's steps and envs).
     """
     actor, critic, head = make_actor_critic(config, env, env_params)
@@ -347,7 +371,8 @@ def make_train(
         """One action in every env: [N] transitions."""
         rng, key_action, key_env = jax.random.split(runner.rng, 3)
         params = runner.train.params
-        mask = None if mask_envs is None else mask_envs(runner.env_state, runner.env_params)
+        params_env = env_params if runner.env_params is None else runner.env_params
+        mask = None if mask_envs is None else mask_envs(runner.env_state, params_env)
         dist = actor.apply(params["actor"], runner.obs, mask)
         raw_action, log_prob = dist.sample_and_log_prob(seed=key_action)
         value = critic.apply(params["critic"], runner.obs)
@@ -356,7 +381,7 @@ def make_train(
             jax.random.split(key_env, n_envs),
             runner.env_state,
             head.to_action(raw_action),
-            runner.env_params,
+            params_env,
         )
         obs = obs.astype(jnp.float32)
 
@@ -364,6 +389,13 @@ def make_train(
         ep = runner.episodes
         ep_return = ep.returns + reward
         ep_length = ep.lengths + 1
+        episodes = ep.replace(
+            returns=jnp.where(done, 0.0, ep_return),
+            lengths=jnp.where(done, 0, ep_length),
+            finished=ep.finished + done.sum(),
+            return_sum=ep.return_sum + jnp.where(done, ep_return, 0.0).sum(),
+            length_sum=ep.length_sum + jnp.where(done, ep_length, 0).sum(),
+        )
         transition = Transition(
             obs=runner.obs,
             raw_action=raw_action,
@@ -376,13 +408,7 @@ def make_train(
             # an end (see the GAE fallback in update_step).
             final_obs=info.get("final_observation", obs).astype(jnp.float32),
             mask=mask,
-            episode_return=jnp.where(done, ep_return, 0.0),
-            episode_length=jnp.where(done, ep_length, 0),
-            done=done,
             info={k: info[k] for k in config.log_info_keys},
-        )
-        episodes = ep.replace(
-            returns=jnp.where(done, 0.0, ep_return), lengths=jnp.where(done, 0, ep_length)
         )
         runner = runner.replace(env_state=env_state, obs=obs, rng=rng, episodes=episodes)
         return runner, transition
@@ -395,7 +421,7 @@ def make_train(
         else:
             last_value = critic.apply(params["critic"], last_obs)
             next_values = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)
-            terminated = traj.done
+            terminated = jnp.logical_or(traj.terminated, traj.truncated)
         return compute_gae(
             traj.reward,
             traj.value,
@@ -423,7 +449,7 @@ def make_train(
             lambda x: x[order].reshape(config.num_minibatches, -1, *x.shape[1:]), batch
         )
         train, _ = jax.lax.scan(minibatch_step, train, minibatches)
-        return (train, batch, rng), None
+        return (train, batch, rng), jax.tree.map(lambda x: x[0], minibatches)
 
     def update_step(runner: RunnerState, _):
         """Rollout -> GAE -> epochs of minibatch updates -> metrics for this update."""
@@ -441,26 +467,31 @@ def make_train(
         }
         batch = jax.tree.map(lambda x: x.reshape(n_steps * n_envs, *x.shape[2:]), batch)
         rng, key = jax.random.split(runner.rng)
-        (train, _, _), _ = jax.lax.scan(epoch, (runner.train, batch, key), None, config.num_epochs)
-        # Diagnostics of the updated networks on the whole batch: how far the update moved the
-        # policy (approx_kl, clip_fraction) and the losses it reached.
-        _, diagnostics = ppo_loss(train.params, actor, critic, batch, config)
+        (train, _, _), first_minibatches = jax.lax.scan(
+            epoch, (runner.train, batch, key), None, config.num_epochs
+        )
+        # Diagnostics of the updated networks on a random minibatch of this update's batch:
+        # how far the update moved the policy (approx_kl, clip_fraction), the losses reached.
+        sample = jax.tree.map(lambda x: x[-1], first_minibatches)
+        _, diagnostics = ppo_loss(train.params, actor, critic, sample, config)
 
         # Episodes finished during this rollout; carry the last mean forward if none did.
-        finished = traj.done.sum()
-        some = finished > 0
         ep = runner.episodes
-        last_return = jnp.where(
-            some, traj.episode_return.sum() / jnp.maximum(finished, 1), ep.last_return
-        )
-        last_length = jnp.where(
-            some, traj.episode_length.sum() / jnp.maximum(finished, 1), ep.last_length
-        )
+        finished, some = ep.finished, ep.finished > 0
+        last_return = jnp.where(some, ep.return_sum / jnp.maximum(finished, 1), ep.last_return)
+        last_length = jnp.where(some, ep.length_sum / jnp.maximum(finished, 1), ep.last_length)
+        zero = EpisodeStats.zeros(n_envs)
         runner = runner.replace(
             train=train,
             rng=rng,
             update=runner.update + 1,
-            episodes=ep.replace(last_return=last_return, last_length=last_length),
+            episodes=ep.replace(
+                finished=zero.finished,
+                return_sum=zero.return_sum,
+                length_sum=zero.length_sum,
+                last_return=last_return,
+                last_length=last_length,
+            ),
         )
         actor_loss, value_loss, entropy, approx_kl, clip_fraction = diagnostics
         metrics = {
@@ -504,13 +535,8 @@ def make_train(
             obs=obs,
             rng=key_run,
             update=jnp.zeros((), jnp.int32),
-            episodes=EpisodeStats(
-                returns=jnp.zeros(n_envs, jnp.float32),
-                lengths=jnp.zeros(n_envs, jnp.int32),
-                last_return=jnp.zeros((), jnp.float32),
-                last_length=jnp.zeros((), jnp.float32),
-            ),
-            env_params=ep,
+            episodes=EpisodeStats.zeros(n_envs),
+            env_params=params_of_env,
         )
         runner, metrics = jax.lax.scan(update_step, runner, None, config.num_updates)
         return {"runner_state": runner, "train_state": runner.train, "metrics": metrics}
