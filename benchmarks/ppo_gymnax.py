@@ -24,6 +24,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import distrax
@@ -152,6 +153,11 @@ def minimal_ppo(cfg: PPOConfig, env, env_params):
     return train
 
 
+def first_episode(counts) -> list[int]:
+    """Per seed, the first update in which an episode finished."""
+    return [int(np.argmax(np.cumsum(c) > 0)) for c in np.asarray(counts)]
+
+
 def carried_forward(returns: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """[seeds, updates] per-update means with the last value carried over updates with none."""
     out = np.array(returns, dtype=np.float64)
@@ -237,6 +243,7 @@ def run_env(name, cfg, seeds, repeats, with_minimal, target=None):
         },
         "timesteps": np.asarray(out["metrics"]["timesteps"][0]).tolist(),
         "curve_ours": curve.round(2).tolist(),
+        "first_update_with_episode_ours": first_episode(out["metrics"]["episodes"]),
     }
     if target is not None:
         res["target"] = target
@@ -258,6 +265,7 @@ def run_env(name, cfg, seeds, repeats, with_minimal, target=None):
             "final_return_per_seed": mcurve[:, -10:].mean(axis=1).round(2).tolist(),
         }
         res["curve_minimal"] = mcurve.round(2).tolist()
+        res["first_update_with_episode_minimal"] = first_episode(mout["episodes"])
         res["ratio_total_ours_over_minimal"] = (c_ours + r_ours) / (c_min + r_min)
         res["ratio_run_ours_over_minimal"] = r_ours / r_min
         res["ratio_run_cpu_ours_over_minimal"] = cpu_ours / cpu_min
@@ -280,15 +288,18 @@ def plot(results: dict, path: Path) -> None:
     fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 3.8))
     for ax, (name, res) in zip(np.atleast_1d(axes), results.items()):
         steps = np.asarray(res["timesteps"])
-        for label, key, color in (("ours", "curve_ours", "C0"), ("minimal", "curve_minimal", "C1")):
-            if key not in res:
+        for label, color in (("ours", "C0"), ("minimal", "C1")):
+            if f"curve_{label}" not in res:
                 continue
-            curves = np.asarray(res[key])
+            curves = np.asarray(res[f"curve_{label}"], np.float64)
+            for c, first in zip(curves, res[f"first_update_with_episode_{label}"]):
+                c[:first] = np.nan  # no episode finished yet: nothing to show
             for c in curves:
                 ax.plot(steps, c, color=color, alpha=0.25, lw=0.8)
-            ax.plot(
-                steps, curves.mean(0), color=color, lw=2, label=f"{label} (mean of {len(curves)})"
-            )
+            with warnings.catch_warnings():  # all-NaN columns before any episode ended
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean = np.nanmean(curves, axis=0)
+            ax.plot(steps, mean, color=color, lw=2, label=f"{label} (mean of {len(curves)})")
         ax.axhline(res["random_policy_return"], color="gray", ls=":", label="random policy")
         if "target" in res:
             ax.axhline(res["target"], color="k", ls="--", lw=0.8, label=f"target {res['target']}")
