@@ -169,6 +169,21 @@ def bench_gpr_full(P, y, P_test, truth, repeats):
     return bench_gpr(P, y, P_test, truth, 1, fit_subset=None)
 
 
+def bench_dnn(P, y, P_test, truth, repeats):
+    """jaxdt.twin.dnn: a 4-member flax-MLP ensemble (64, 64), 2000 full-batch Adam steps."""
+    from jaxdt.twin import dnn
+
+    model, times = timed(lambda: jax.block_until_ready(dnn.fit(P, y, num_steps=2000)), repeats + 1)
+    mean, _ = dnn.predict(model, P_test)
+    return {
+        "build_s": float(np.median(times[1:])),
+        "build_s_min": float(np.min(times[1:])),
+        "build_s_all": times[1:],
+        "build_first_call_s": times[0],
+        "rel_error": relative_error(truth, np.asarray(mean)),
+    }
+
+
 # name -> (label, bench(P, y, P_test, truth, repeats) -> record or None to skip a size).
 # "dnn" is the hook for the DNN baseline of Fig. dt3: give it a bench function whose
 # record has at least build_s and rel_error (lml, query_per_s_* where they apply) and
@@ -177,7 +192,7 @@ METHODS = {
     "gpr": ("GPR (jaxdt; hyperparameters on 512 points)", bench_gpr),
     "gpr_full": ("GPR (jaxdt; hyperparameters on all points)", bench_gpr_full),
     "sklearn": ("GPR (scikit-learn)", bench_sklearn),
-    "dnn": ("DNN", None),
+    "dnn": ("DNN (jaxdt; flax MLP ensemble)", bench_dnn),
 }
 
 

@@ -315,3 +315,56 @@ def summary(history: dict) -> dict[str, Any]:
     final = float(np.mean(y[-max(1, len(y) // 5):]))
     reach = x[np.argmax(smooth >= 0.95 * final)] if final > 0 and (smooth >= 0.95 * final).any() else float("nan")
     return {"final_secure_throughput": final, "interactions_to_95pct": float(reach)}
+
+
+def twin_fidelity(history: dict, cfg: SlamConfig, slots: int = 200, seed: int = 99) -> dict:
+    """How faithful the final twin is, per modelled variable and end to end.
+
+    * channel: the paper's relative error and the mean |error| (dB) of the channel map against
+      the fading-free truth at uniform points;
+    * demand: relative error of the posterior mean arrival rate vs the true rate averaged over
+      an episode;
+    * EA motion: mean error (m) of the motion model's one-slot prediction on fresh real slots;
+    * secure throughput: the same policy deployed for ``slots`` slots in the real env and in the
+      twin (same key) -> both means and their relative gap.
+    """
+    from jaxdt import physics
+    from jaxdt.envs.world import arrival_rate, g2u_shadowing
+    from jaxdt.experiments import common
+
+    env, params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
+    twin = history["twin"]
+    key = jax.random.PRNGKey(seed)
+    pts = jax.random.uniform(key, (1024, 2)) * params.area_size
+    shadow = g2u_shadowing(params.world, pts)
+    _, true_db = physics.g2u_gain(pts, params.world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude,
+                                  params.ref_gain_db, params.alpha_g2u)  # fmt: skip
+    pred_db, _ = models.query_channel(twin.channel, pts)
+    true_rate = jnp.mean(jax.vmap(lambda t: arrival_rate(params.world, t, params))(
+        jnp.arange(env.cfg.episode_length)), axis=0)  # fmt: skip
+    pcfg = cfg.ppo_config(cfg.twin_timesteps)
+    act = common.make_policy_fn(env, params, pcfg)
+    policy = history["policy"]["actor"]
+    real = common.deploy_traces(env, params, act, policy, key, slots)
+    twin_env = TwinUAV(env.cfg)
+    tparams = twin_env.make_params(env.cfg, twin)
+    sim = common.deploy_traces(twin_env, tparams, act, policy, key, slots)
+    # EA motion on the real slots just deployed: predict each step from the previous position
+    ea_prev = np.concatenate([real["ea_pos"][:1], real["ea_pos"][:-1]])
+    pred = jax.vmap(lambda e, u: models.predict_motion(twin.motion, e, u, params.area_size)[0])(
+        jnp.asarray(ea_prev[1:]), jnp.asarray(real["uav_pos"][1:]))  # fmt: skip
+    motion_err = np.linalg.norm(np.asarray(ea_prev[1:] + np.asarray(pred)) - real["ea_pos"][1:], axis=1)
+    r_real, r_twin = float(real["secure_throughput"].mean()), float(sim["secure_throughput"].mean())
+    return {
+        "channel_relative_error": float(models.relative_error(true_db, pred_db)),
+        "channel_mean_abs_db": float(jnp.mean(jnp.abs(true_db - pred_db))),
+        "demand_relative_error": float(models.relative_error(true_rate, twin.demand.mean)),
+        "ea_motion_mean_error_m": float(motion_err.mean()),
+        "secure_throughput_real": r_real,
+        "secure_throughput_twin": r_twin,
+        "secure_throughput_gap": abs(r_twin - r_real) / max(abs(r_real), 1e-9),
+        "throughput_real": float(real["throughput"].mean()),
+        "throughput_twin": float(sim["throughput"].mean()),
+        "eavesdropped_real": float(real["eavesdropped"].mean()),
+        "eavesdropped_twin": float(sim["eavesdropped"].mean()),
+    }

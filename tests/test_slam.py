@@ -112,3 +112,12 @@ def test_cli_errors_are_one_line_and_exit_2(argv, message, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err
+
+
+def test_twin_fidelity_reports_every_modelled_variable(rppo_history):
+    cfg = slam.SlamConfig(method="dt-rppo", **TINY)
+    fid = slam.twin_fidelity(rppo_history[0], cfg, slots=20)
+    for k in ("channel_relative_error", "demand_relative_error", "ea_motion_mean_error_m",
+              "secure_throughput_real", "secure_throughput_twin", "secure_throughput_gap"):
+        assert np.isfinite(fid[k]) and (k.startswith("secure_throughput_") or fid[k] >= 0), k
+    assert fid["channel_relative_error"] < 1.0

@@ -34,7 +34,7 @@ def dnn_curve(buf, sizes, area_size: float, grid: int, real_params, quick: bool)
         keep[order[:n]] = True
         keep &= mask
         t0 = time.perf_counter()
-        cmap = dnn.fit_channel_map_dnn(X, Y, keep, area_size, grid, num_steps=300 if quick else 2000)
+        cmap, _ = dnn.fit_channel_map_dnn(X, Y, keep, area_size, grid, num_steps=300 if quick else 2000)
         jax.block_until_ready(cmap)
         out["fit_s"].append(time.perf_counter() - t0)
         out["samples"].append(int(keep.sum()))
@@ -49,8 +49,13 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     base = base_config(quick)
     curves = {}
     buffers = []
+    fidelity = {}
     for label, method in (("GPR", "dt-ppo"), ("GPR w. Robust", "dt-rppo")):
-        hs = [slam.run(c) for c in common.seed_configs(dataclasses.replace(base, method=method), seeds)]
+        cfgs = common.seed_configs(dataclasses.replace(base, method=method), seeds)
+        hs = [slam.run(c) for c in cfgs]
+        fid = [slam.twin_fidelity(h, c, slots=40 if quick else 200) for h, c in zip(hs, cfgs)]
+        fidelity[label] = {k: {"mean": float(common.mean_ci([f[k] for f in fid])[0]),
+                               "ci95": float(common.mean_ci([f[k] for f in fid])[1])} for k in fid[0]}  # fmt: skip
         if method == "dt-ppo":
             buffers = [h["buffer"] for h in hs]
         curves[label] = {k: np.mean([h[k] for h in hs], axis=0) for k in ("samples", "fit_s", "channel_error_db")}
@@ -68,5 +73,8 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     fig.tight_layout()
     fig.savefig(folder / f"{name}.png", dpi=120)
     plots.plt.close(fig)
-    common.save(folder, name, {"curves": curves, "seeds": seeds, "config": base})
+    common.save(folder, name, {"curves": curves, "fidelity": fidelity, "seeds": seeds, "config": base})
+    for label, f in fidelity.items():
+        print(f"  {label}: channel rel. error {f['channel_relative_error']['mean']:.3f}, secure throughput "
+              f"real {f['secure_throughput_real']['mean']:.3f} vs twin {f['secure_throughput_twin']['mean']:.3f}")
     return folder
