@@ -18,6 +18,8 @@ minimal PPO:
   Episode returns in the metrics are always of the environment's own reward.
 - Categorical actions can be masked: ``action_mask_fn(env_state, env_params)`` gives the mask
   for the next action (see ``jaxdt.rl.distributions``).
+- ``train(key, params_of_env=None, init_params=None)``: env params passed here are traced (a
+  refitted twin reuses the compile); ``init_params`` warm-starts the networks.
 - Everything the loop carries is one pytree (``RunnerState``), so it can be checkpointed.
 """
 
