@@ -20,7 +20,9 @@ minimal PPO:
   for the next action (see ``jaxdt.rl.distributions``).
 - ``train(key, params_of_env=None, init_params=None)``: env params passed here are traced (a
   refitted twin reuses the compile); ``init_params`` warm-starts the networks.
-- Everything the loop carries is one pytree (``RunnerState``), so it can be checkpointed.
+- Everything the loop carries is one pytree (``RunnerState``), so it can be checkpointed
+  (``jaxdt.rl.checkpoint``); ``train.init(key, ...) -> RunnerState`` and jitted
+  ``train.run(runner, num_updates) -> (runner, metrics)`` run training in chunks.
 """
 
 from __future__ import annotations
@@ -329,6 +331,10 @@ def make_train(
 ) -> Callable[[jax.Array], dict]:
     """Build ``train(key) -> {"runner_state", "train_state", "metrics"}``.
 
+    ``train.init(key, params_of_env=None, init_params=None) -> RunnerState`` and
+    ``train.run(runner, num_updates) -> (runner, metrics)`` (both jitted, ``num_updates``
+    static) split it into chunks: ``train`` is ``run(init(...), config.num_updates)``.
+
     ``reward_fn(reward [N], info) -> reward [N]`` shapes the training reward (applied to the
     batch of ``num_envs`` envs). ``action_mask_fn(env_state, env_params) -> mask`` (one env,
     unbatched) masks categorical actions. ``metrics`` are arrays [num_updates]: episode_return
@@ -518,10 +524,8 @@ def make_train(
             )
         return runner, metrics
 
-    def train(key: jax.Array, params_of_env=None, init_params=None) -> dict:
-        """key -> results. ``params_of_env`` (default: the ``env_params`` given to make_train)
-        are traced: passing new values (a refitted twin) reuses the compiled function.
-        ``init_params`` ({"actor", "critic"}) warm-starts the networks (fresh optimiser)."""
+    def init(key: jax.Array, params_of_env=None, init_params=None) -> RunnerState:
+        """The runner state before the first update (what ``train`` starts from)."""
         ep = env_params if params_of_env is None else params_of_env
         key_init, key_reset, key_run = jax.random.split(key, 3)
         obs, env_state = reset_envs(jax.random.split(key_reset, n_envs), ep)
@@ -531,7 +535,7 @@ def make_train(
             if init_params is None
             else init_params
         )
-        runner = RunnerState(
+        return RunnerState(
             train=TrainState(params, tx.init(params), jnp.zeros((), jnp.int32)),
             env_state=env_state,
             obs=obs,
@@ -540,9 +544,26 @@ def make_train(
             episodes=EpisodeStats.zeros(n_envs),
             env_params=params_of_env,
         )
-        runner, metrics = jax.lax.scan(update_step, runner, None, config.num_updates)
+
+    def run(runner: RunnerState, num_updates: int) -> tuple[RunnerState, dict]:
+        """``num_updates`` more PPO updates from ``runner`` -> (runner, metrics [num_updates]).
+
+        The LR schedule reads the optimiser's step count (carried in ``runner``), so chunks
+        of a run, resumed from a checkpoint or not, anneal exactly as one uninterrupted run.
+        """
+        return jax.lax.scan(update_step, runner, None, num_updates)
+
+    def train(key: jax.Array, params_of_env=None, init_params=None) -> dict:
+        """key -> results. ``params_of_env`` (default: the ``env_params`` given to make_train)
+        are traced: passing new values (a refitted twin) reuses the compiled function.
+        ``init_params`` ({"actor", "critic"}) warm-starts the networks (fresh optimiser)."""
+        runner, metrics = run(init(key, params_of_env, init_params), config.num_updates)
         return {"runner_state": runner, "train_state": runner.train, "metrics": metrics}
 
+    # Training in chunks (checkpoint between them, see jaxdt.rl.checkpoint):
+    #   runner = train.init(key); runner, m = train.run(runner, 10); ...
+    train.init = jax.jit(init)
+    train.run = jax.jit(run, static_argnums=1)
     return train
 
 
