@@ -1,0 +1,242 @@
+"""PPO training throughput on SecureUAV-v0 at paper scale: env steps/s, updates included.
+
+    python benchmarks/ppo_throughput.py            # num_envs 16, 64, 256, 1024 (a few minutes)
+    python benchmarks/ppo_throughput.py --quick    # num_envs 4, 16 (smoke run)
+
+- ``jit(make_train(...))`` with ``PPOConfig.paper`` (4 epochs, 4 minibatches here so that every
+  batch size divides) and ``num_steps`` 50, for each ``num_envs``; steps/s is
+  ``total_timesteps / wall time`` of the *second* call (compile excluded), best of ``--repeats``.
+- Host devices: the process sees 2 XLA CPU devices
+  (``--xla_force_host_platform_device_count=2``), but ``make_train`` has no data parallelism
+  over devices yet, so the main numbers run on one device. As a simple 2-device point, two
+  independent learners (two seeds, ``num_envs / 2`` each, the same total batch) are vmapped
+  with the seed axis sharded over both devices (``seeds2_sharded``).
+- Stable-Baselines3 PPO on ``jaxdt.wrappers.GymnasiumEnv(flatten=True)`` (one env, MlpPolicy,
+  n_steps 50) if ``import stable_baselines3`` works; otherwise ``"sb3": null`` with the reason.
+  SB3 needs torch (a multi-GB install), so it is not a dependency.
+
+Writes benchmarks/results/ppo_throughput.json and .png.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import jaxdt  # noqa: E402
+from jaxdt.rl.ppo import PPOConfig, make_train  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def ppo_config(num_envs: int, num_steps: int, num_updates: int) -> PPOConfig:
+    return PPOConfig.paper(
+        num_envs=num_envs,
+        num_steps=num_steps,
+        num_minibatches=4,
+        total_timesteps=num_updates * num_envs * num_steps,
+    )
+
+
+def best_time(fn, args, repeats: int) -> tuple[float, float]:
+    """(compile + first call, best of ``repeats`` later calls) in seconds."""
+    t = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t
+    best = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return first, best
+
+
+def time_jax(env, env_params, num_envs, num_steps, num_updates, repeats) -> dict:
+    cfg = ppo_config(num_envs, num_steps, num_updates)
+    train = jax.jit(make_train(cfg, env, env_params))
+    first, best = best_time(train, (jax.random.PRNGKey(0),), repeats)
+    steps = cfg.num_updates * cfg.batch_size
+    return {
+        "num_envs": num_envs,
+        "num_updates": cfg.num_updates,
+        "env_steps": steps,
+        "compile_and_first_s": first,
+        "run_s": best,
+        "steps_per_s": steps / best,
+        "updates_per_s": cfg.num_updates / best,
+    }
+
+
+def time_two_seeds_sharded(env, env_params, num_envs, num_steps, num_updates, repeats):
+    """Two learners of num_envs/2 envs each, seed axis sharded over 2 host devices."""
+    devices = jax.devices()
+    if len(devices) < 2 or num_envs % 2:
+        return None
+    cfg = ppo_config(num_envs // 2, num_steps, num_updates)
+    mesh = Mesh(np.array(devices[:2]), ("seed",))
+    keys = jax.device_put(
+        jax.random.split(jax.random.PRNGKey(0), 2), NamedSharding(mesh, PartitionSpec("seed"))
+    )
+    train = jax.jit(jax.vmap(make_train(cfg, env, env_params)))
+    try:
+        first, best = best_time(train, (keys,), repeats)
+    except Exception as e:  # noqa: BLE001 - report, do not abort the benchmark
+        return {"num_envs": num_envs, "error": f"{type(e).__name__}: {e}"[:300]}
+    steps = 2 * cfg.num_updates * cfg.batch_size
+    return {
+        "num_envs": num_envs,
+        "env_steps": steps,
+        "compile_and_first_s": first,
+        "run_s": best,
+        "steps_per_s": steps / best,
+    }
+
+
+def time_sb3(num_steps: int, total_timesteps: int) -> tuple[dict | None, str]:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError as e:
+        return None, f"stable_baselines3 not importable ({e}); it needs torch, not installed here"
+    from stable_baselines3 import PPO
+
+    from jaxdt.wrappers import GymnasiumEnv  # lazily: only this branch needs gymnasium
+
+    env = GymnasiumEnv("SecureUAV-v0", seed=0, flatten=True)
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=num_steps,
+        batch_size=num_steps // 2 if num_steps % 2 == 0 else num_steps,
+        n_epochs=4,
+        gamma=0.95,
+        learning_rate=1e-4,
+        clip_range=0.1,
+        policy_kwargs={"net_arch": [64, 64]},
+        device="cpu",
+        verbose=0,
+        seed=0,
+    )
+    model.learn(num_steps)  # warm-up (jit of the env step, torch init)
+    t = time.perf_counter()
+    model.learn(total_timesteps, reset_num_timesteps=False)
+    elapsed = time.perf_counter() - t
+    return {
+        "num_envs": 1,
+        "env_steps": total_timesteps,
+        "run_s": elapsed,
+        "steps_per_s": total_timesteps / elapsed,
+        "stable_baselines3": stable_baselines3.__version__,
+    }, "SB3 PPO, MlpPolicy [64, 64], 1 env (GymnasiumEnv flatten=True), torch on CPU"
+
+
+def plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    rows = result["jax_1device"]
+    ax.plot([r["num_envs"] for r in rows], [r["steps_per_s"] for r in rows], "o-",
+            label="jaxdt PPO, 1 device")  # fmt: skip
+    two = [r for r in result["seeds2_sharded"] if r and "steps_per_s" in r]
+    if two:
+        ax.plot([r["num_envs"] for r in two], [r["steps_per_s"] for r in two], "s--",
+                label="2 seeds x num_envs/2, sharded over 2 host devices")  # fmt: skip
+    if result["sb3"]:
+        ax.axhline(result["sb3"]["steps_per_s"], color="gray", ls=":", label="SB3 PPO, 1 env")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("num_envs")
+    ax.set_ylabel("env steps/s (PPO updates included)")
+    ax.set_title(f"PPO training throughput, SecureUAV-v0, num_steps {result['num_steps']}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--num-envs", type=int, nargs="*")
+    parser.add_argument("--num-steps", type=int, default=50)
+    parser.add_argument("--num-updates", type=int, default=None)
+    parser.add_argument("--repeats", type=int, default=None)
+    parser.add_argument("--no-sb3", action="store_true")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+
+    num_envs = args.num_envs or ([4, 16] if args.quick else [16, 64, 256, 1024])
+    num_updates = args.num_updates or (1 if args.quick else 2)
+    repeats = args.repeats or (1 if args.quick else 2)
+    env, env_params = jaxdt.make("SecureUAV-v0")  # the paper's scale: 30 GUs, 3 UAVs
+
+    rows, two = [], []
+    for n in num_envs:
+        row = time_jax(env, env_params, n, args.num_steps, num_updates, repeats)
+        print(f"[1 device] num_envs {n:5d}: {row['steps_per_s']:10.0f} steps/s "
+              f"(run {row['run_s']:.2f} s, compile+first {row['compile_and_first_s']:.1f} s)",
+              flush=True)  # fmt: skip
+        rows.append(row)
+        r2 = time_two_seeds_sharded(env, env_params, n, args.num_steps, num_updates, repeats)
+        if r2 and "steps_per_s" in r2:
+            print(f"[2 devices, 2 seeds] num_envs {n:5d}: {r2['steps_per_s']:10.0f} steps/s",
+                  flush=True)  # fmt: skip
+        two.append(r2)
+
+    if args.no_sb3:
+        sb3, sb3_note = None, "skipped (--no-sb3)"
+    else:
+        sb3, sb3_note = time_sb3(args.num_steps, args.num_steps * (4 if args.quick else 20))
+    print(f"[sb3] {sb3['steps_per_s']:.0f} steps/s" if sb3 else f"[sb3] null: {sb3_note}")
+
+    result = {
+        "benchmark": "ppo_throughput",
+        "quick": args.quick,
+        "env": "SecureUAV-v0",
+        "scenario": {"num_gus": env.cfg.num_gus, "num_uavs": env.cfg.num_uavs}
+        if hasattr(env, "cfg")
+        else None,
+        "num_steps": args.num_steps,
+        "ppo": {"preset": "PPOConfig.paper", "num_epochs": 4, "num_minibatches": 4},
+        "timing": "steps_per_s = total env steps / wall time of a later call (compile "
+        f"excluded), best of {repeats}; includes rollouts, GAE and all gradient steps",
+        "jax_1device": rows,
+        "seeds2_sharded": two,
+        "devices_note": "make_train has no data parallelism over devices: jax_1device runs on "
+        "device 0 of 2 forced host devices; seeds2_sharded vmaps two independent learners "
+        "(num_envs/2 each) with the seed axis sharded over both devices",
+        "sb3": sb3,
+        "sb3_note": sb3_note,
+        "machine": {
+            "platform": platform.platform(),
+            "cpu_count": os.cpu_count(),
+            "jax": jax.__version__,
+            "backend": jax.default_backend(),
+            "devices": [str(d) for d in jax.devices()],
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        },
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "ppo_throughput.json").write_text(json.dumps(result, indent=2) + "\n")
+    plot(result, args.out / "ppo_throughput.png")
+    print(f"wrote {args.out / 'ppo_throughput.json'} and .png")
+    return result
+
+
+if __name__ == "__main__":
+    main()
