@@ -21,7 +21,7 @@ import sys
 from typing import Any
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-BENCHMARKS = ("env_throughput", "twin_fit", "ppo_gymnax", "ppo_throughput", "scaling")
+BENCHMARKS = ("env_throughput", "twin_fit", "twin_step", "ppo_gymnax", "ppo_throughput")
 
 
 class UsageError(Exception):
