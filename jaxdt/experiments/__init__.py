@@ -13,6 +13,7 @@ _MODULES = {
     "num-gus": "sweeps",
     "jamming-power": "sweeps",
     "twin": "twin",
+    "stackelberg": "stackelberg",
 }
 
 
