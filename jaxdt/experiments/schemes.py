@@ -78,6 +78,8 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
         axes[0].set_ylabel("cumulative average throughput (Mbit/slot)")
         axes[0].legend()
     else:  # trajectories
+        scen = jaxdt.ScenarioConfig().replace(**base.scenario)
+        bs, area = np.array([scen.bs_x, scen.bs_y]), scen.area_size
         fig, axes = plots.plt.subplots(1, len(traces), figsize=(5 * len(traces), 5))
         for ax, (s, trs) in zip(np.atleast_1d(axes), traces.items()):
             t = trs[0]
@@ -94,10 +96,10 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
             for z, hop in enumerate(t["next_hop"][span - 1]):
                 if hop < 0:
                     continue
-                dst = np.zeros(2) if hop == 0 else last[hop - 1]
+                dst = bs if hop == 0 else last[hop - 1]
                 ax.annotate("", dst, last[z], arrowprops={"arrowstyle": "->", "color": "tab:purple"})
-            ax.plot([0], [0], "^", ms=10, color="tab:purple", label="BS")
-            ax.set(title=f"{s} (x = jamming)", xlim=(0, 2000), ylim=(0, 2000), aspect="equal")
+            ax.plot([bs[0]], [bs[1]], "^", ms=10, color="tab:purple", label="BS")
+            ax.set(title=f"{s} (x = jamming)", xlim=(0, area), ylim=(0, area), aspect="equal")
             result[s] = {"uav_pos": t["uav_pos"][:span], "ea_pos": e, "jam": t["jam"][:span],
                          "next_hop": t["next_hop"][:span]}  # fmt: skip
         np.atleast_1d(axes)[0].legend(fontsize=7)
