@@ -128,7 +128,8 @@ def main(argv=None):
     if np_rate:
         print(f"numpy reference: {np_rate:,.0f} steps/s -> jaxdt is {best / np_rate:,.1f}x faster")
 
-    big = batches[-1]
+    big = 1024  # follower / GU / UAV sweeps at a batch where throughput has saturated (see the batch sweep)
+    res["sweep_batch"] = big
     res["followers"] = {}
     for kind in ("best_response", "static", "patrol", "follow_nearest"):
         e, p = jaxdt.make("SecureUAV-v0", follower=kind)
@@ -168,7 +169,7 @@ def plot(res: dict, path: pathlib.Path) -> None:
     ax[0].set(xlabel="parallel envs", ylabel="env steps / s", title="SecureUAV-v0 throughput")
     ax[0].legend()
     ax[1].plot(res["num_gus"]["values"], res["num_gus"]["steps_per_s"], "o-")
-    ax[1].set(xlabel="number of GUs", ylabel="env steps / s", title="cost vs GUs (3 UAVs)")
+    ax[1].set(xlabel="number of GUs", ylabel="env steps / s", title=f"cost vs GUs (3 UAVs, {res['sweep_batch']} envs)")
     ax[2].plot(res["num_uavs"]["values"], res["num_uavs"]["steps_per_s"], "o-")
     ax[2].set(xlabel="number of LE-UAVs", ylabel="env steps / s", title="cost vs UAVs (30 GUs)")
     fig.tight_layout()
