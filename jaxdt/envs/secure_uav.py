@@ -210,7 +210,7 @@ class SecureUAV(Environment):
         norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
         step = dec.step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9))
         uav_pos = eavesdropper.clip_to_area(state.uav_pos + step, params)
-        ea_pos, ea_mismatch, ea_speeding = self.follow(state, uav_pos, dec, params, bs)
+        ea_pos, ea_mismatch, ea_speeding = self.follow(state, uav_pos, dec, params, bs, exo)
         ch, g2u_db, ch_mismatch = self.channels(state, uav_pos, ea_pos, exo, params)
         out = network.run_slot(state.queue, state.buffer, dec, ch, exo.arrivals, params)
         # penalties and reward (18); the follower's reward (19)
@@ -249,7 +249,7 @@ class SecureUAV(Environment):
         }
         return new_state, out, extras
 
-    def follow(self, state: EnvState, uav_pos, dec: actions.Decoded, params: EnvParams, bs):
+    def follow(self, state: EnvState, uav_pos, dec: actions.Decoded, params: EnvParams, bs, exo=None):
         """The EA-UAV's move after the leaders committed theirs.
 
         -> (position [2], mismatch [], speeding [] 0/1). Scripted and best-response followers

@@ -21,6 +21,7 @@ from jaxdt import physics
 from jaxdt.config import EnvParams, ScenarioConfig
 from jaxdt.envs import eavesdropper, network
 from jaxdt.envs.secure_uav import EnvState, Exogenous, SecureUAV, bs_position
+from jaxdt.envs.world import max_arrivals, sample_arrivals
 from jaxdt.twin import models
 
 
@@ -39,19 +40,20 @@ class TwinModel:
 class TwinUAV(SecureUAV):
     """SecureUAV with the hidden world replaced by the twin's models.
 
-    sample_channels: draw each gain from its marginal posterior N(mean, var * y_std_q^2) (dB),
-    using the step's injected normals; default False = the posterior mean.
+    sample_posterior: False (default) = every model's posterior mean. True = posterior samples:
+    each gain from its marginal N(mean, var * y_std_q^2) (dB), the EA-UAV's displacement from
+    N(mean, var * y_std^2), and each GU's arrival rate from its Gamma posterior, every step.
     """
 
-    def __init__(self, cfg: ScenarioConfig | None = None, sample_channels: bool = False):
+    def __init__(self, cfg: ScenarioConfig | None = None, sample_posterior: bool = False):
         super().__init__(cfg)
-        self.sample_channels = sample_channels
+        self.sample_posterior = sample_posterior
 
     def __hash__(self) -> int:
-        return hash((type(self), self.cfg, self.sample_channels))
+        return hash((type(self), self.cfg, self.sample_posterior))
 
     def __eq__(self, other) -> bool:
-        return type(self) is type(other) and (self.cfg, self.sample_channels) == (other.cfg, other.sample_channels)
+        return type(self) is type(other) and (self.cfg, self.sample_posterior) == (other.cfg, other.sample_posterior)
 
     @property
     def name(self) -> str:
@@ -85,7 +87,7 @@ class TwinUAV(SecureUAV):
     def channels(self, state: EnvState, uav_pos, ea_pos, exo: Exogenous, params: EnvParams):
         rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
         gain_db, var = models.query_channel(params.twin.channel, rx)  # [Q, Z+1], [Z+1]
-        if self.sample_channels:
+        if self.sample_posterior:
             normals = jnp.concatenate([exo.fading_uav[..., 0], exo.fading_ea[:, :1]], axis=1)  # [Q, Z+1]
             sd = jnp.sqrt(var)[None, :] * params.twin.channel.y_std[:, None]
             gain_db = gain_db + sd * normals
@@ -95,7 +97,25 @@ class TwinUAV(SecureUAV):
         # mismatch where the UAVs measure: mean over the LE-UAVs of the channel GP's variance
         return ch, gain_db[:, :-1], params.twin.channel_weight * jnp.mean(var[:-1])
 
-    def follow(self, state: EnvState, uav_pos, dec, params: EnvParams, bs):
+    def sample_exogenous(self, key: jax.Array, state: EnvState, params: EnvParams) -> Exogenous:
+        if not self.sample_posterior:
+            return super().sample_exogenous(key, state, params)
+        k_rate, k_rest = jax.random.split(key)
+        # a draw of each GU's rate from Gamma(shape, rate) by the Wilson-Hilferty cube-of-normal
+        # approximation: branch-free (jax.random.gamma's rejection loop is slow under vmap) and
+        # accurate once a GU has a few observations (shape >= 1)
+        d = params.twin.demand
+        z = jax.random.normal(k_rate, d.shape.shape)
+        h = 1.0 / (9.0 * d.shape)
+        rate = d.shape * jnp.maximum(1.0 - h + z * jnp.sqrt(h), 0.0) ** 3 / d.rate
+        arrivals = sample_arrivals(k_rest, rate, params, max_arrivals(self.cfg))
+        return super().sample_exogenous(k_rest, state, params).replace(arrivals=arrivals)
+
+    def follow(self, state: EnvState, uav_pos, dec, params: EnvParams, bs, exo=None):
         disp, var = models.predict_motion(params.twin.motion, state.ea_pos, uav_pos, params.area_size)
+        if self.sample_posterior:
+            # injected normals the channel draw does not use (it takes the [..., 0] parts)
+            z = jnp.stack([exo.fading_uav[0, 0, 1], exo.fading_ea[0, 1]])
+            disp = disp + jnp.sqrt(var) * params.twin.motion.gp.y_std * z
         pos = eavesdropper.limit_step(state.ea_pos, state.ea_pos + disp, params)
         return pos, params.twin.motion_weight * var, jnp.zeros(())
