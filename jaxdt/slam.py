@@ -97,6 +97,23 @@ def _print(cfg: SlamConfig, msg: str) -> None:
 # --- the real-environment sampler -------------------------------------------------------------------
 
 
+def real_slot(env, params, act, policy, state, key):
+    """One slot of a deployed policy in a running env: act, step, and start a new episode after T.
+
+    act(policy, obs, key) -> action. -> (state for the next slot, state after the step (before any
+    reset), SlotOutcome, extras, action, Exogenous). Shared by the DT-SLAM sampler and the figures.
+    """
+    k_act, k_exo, k_reset = jax.random.split(key, 3)
+    action = act(policy, env.get_obs(state, params), k_act)
+    exo = env.sample_exogenous(k_exo, state, params)
+    new, out, extras = env.transition(state, action, exo, params)
+    _, fresh = env.reset_env(k_reset, params)
+    done = new.time >= params.max_steps_in_episode
+    after = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, new)
+    return after, new, out, extras, action, exo
+
+
+
 def make_deploy(env, actor, head, cfg: SlamConfig):
     """Build ``deploy(key, policy, env_state, buf, counts, t0) -> (env_state, buf, counts, metrics)``.
 
@@ -106,26 +123,20 @@ def make_deploy(env, actor, head, cfg: SlamConfig):
     params = env.default_params
     ncfg = env.cfg
 
+    def act(policy, obs, key):
+        return head.to_action(actor.apply(policy, obs).sample(seed=key))
+
     def slot(carry, key):
         state, buf, counts, t, policy = carry
-        k_act, k_exo, k_reset = jax.random.split(key, 3)
-        obs = env.get_obs(state, params)
-        raw = actor.apply(policy, obs).sample(seed=k_act)
-        action = head.to_action(raw)
-        exo = env.sample_exogenous(k_exo, state, params)
-        new, out, extras = env.transition(state, action, exo, params)
+        after, new, out, extras, _, exo = real_slot(env, params, act, policy, state, key)
         # every LE-UAV reports what it measured this slot: eta(t) = {h(t), l_e(t)}
         payload = fusion.ChannelSample.from_slot(new.g2u_db, out.collected, state.ea_pos, new.uav_pos, new.ea_pos)
         buf = fusion.insert(buf, new.uav_pos, t, payload, cfg.delta_min, cfg.window)
         # served GUs report how many packets arrived this slot (the demand posterior's data)
         served = (jnp.sum(out.collected, axis=1) > 0).astype(jnp.float32)
         counts = counts + jnp.stack([served * exo.arrivals / params.packet_mbit, served])
-        # the real network runs on: a new episode after T slots
-        _, fresh = env.reset_env(k_reset, params)
-        done = new.time >= params.max_steps_in_episode
-        new = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, new)
-        return (new, buf, counts, t + 1, policy), {k: extras[k] for k in ("secure_throughput", "throughput",
-                                                                           "eavesdropped", "reward")}
+        return (after, buf, counts, t + 1, policy), {k: extras[k] for k in ("secure_throughput", "throughput",
+                                                                             "eavesdropped", "reward")}
 
     @jax.jit
     def deploy(key, policy, state, buf, counts, t0):

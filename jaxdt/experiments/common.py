@@ -65,13 +65,8 @@ def deploy_traces(env, params, act, actor_params, key, slots: int) -> dict:
     """
     from jaxdt.envs import actions
 
-    def slot(carry, k):
-        state = carry
-        k_act, k_exo, k_reset = jax.random.split(k, 3)
-        obs = env.get_obs(state, params)
-        action = act(actor_params, obs, k_act)
-        exo = env.sample_exogenous(k_exo, state, params)
-        new, out, extras = env.transition(state, action, exo, params)
+    def slot(state, k):
+        after, new, out, extras, action, _ = slam.real_slot(env, params, act, actor_params, state, k)
         dec = actions.decode(action, params)
         rec = {
             "uav_pos": new.uav_pos,
@@ -83,10 +78,7 @@ def deploy_traces(env, params, act, actor_params, key, slots: int) -> dict:
             "collected_per_uav": jnp.sum(out.collected, axis=0),
             **{k: extras[k] for k in ("throughput", "eavesdropped", "secure_throughput", "reward")},
         }
-        _, fresh = env.reset_env(k_reset, params)
-        done = new.time >= params.max_steps_in_episode
-        new = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, new)
-        return new, rec
+        return after, rec
 
     _, state = env.reset(key, params)
     run_fn = jax.jit(lambda s, k: jax.lax.scan(slot, s, jax.random.split(k, slots)))
