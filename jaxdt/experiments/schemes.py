@@ -28,15 +28,23 @@ def base_config(quick: bool) -> slam.SlamConfig:
     return slam.SlamConfig(rounds=8, deploy_slots=100, twin_timesteps=100_000)
 
 
+# (config, slots) -> traces: schemes, uav-throughput and trajectories share their trainings when
+# run in one process (`jaxdt reproduce all`), instead of training every scheme and seed 3 times.
+_TRACES: dict = {}
+
+
 def train_and_trace(base: slam.SlamConfig, scheme: str, seeds: int, slots: int) -> list[dict]:
     """DT-RPPO under one scheme per seed, then a deployment of ``slots`` slots in the real env."""
     traces = []
     for cfg in common.seed_configs(dataclasses.replace(base, scenario={**base.scenario, "jam_scheme": scheme}), seeds):
-        hist = slam.run(cfg)
-        env, params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
-        act = common.make_policy_fn(env, params, cfg.ppo_config(cfg.twin_timesteps))
-        traces.append(common.deploy_traces(env, params, act, hist["policy"]["actor"],
-                                           jax.random.PRNGKey(1000 + cfg.seed), slots))  # fmt: skip
+        memo = (repr(cfg), slots)
+        if memo not in _TRACES:
+            hist = slam.run(cfg)
+            env, params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
+            act = common.make_policy_fn(env, params, cfg.ppo_config(cfg.twin_timesteps))
+            _TRACES[memo] = common.deploy_traces(env, params, act, hist["policy"]["actor"],
+                                                 jax.random.PRNGKey(1000 + cfg.seed), slots)  # fmt: skip
+        traces.append(_TRACES[memo])
     return traces
 
 
