@@ -1,6 +1,8 @@
 """The ``jaxdt`` command line: train, evaluate, reproduce, bench.
 
     jaxdt train [--config FILE.json] [--set key=value ...] [--name NAME] [--out runs]
+    jaxdt train --resume RUN [--set rounds=N]          # continue a run from its last round
+    jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
     jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs]
     jaxdt bench NAME [--quick]
@@ -14,11 +16,14 @@ and one line saying what is wrong and how to fix it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import subprocess
 import sys
 from typing import Any
+
+import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BENCHMARKS = ("env_throughput", "twin_fit", "twin_step", "ppo_gymnax", "ppo_throughput")
@@ -81,15 +86,47 @@ def slam_config(raw: dict):
 
 
 def cmd_train(args) -> int:
+    from jaxdt import parallel
+
+    if args.distributed:
+        try:
+            parallel.initialize(args.coordinator, args.num_processes, args.process_id,
+                                heartbeat_timeout_s=args.heartbeat_timeout)  # fmt: skip
+        except ValueError as e:
+            raise UsageError(str(e)) from e
+    import jax
+
     from jaxdt import runs, slam
     from jaxdt.experiments import plots
 
-    cfg = slam_config(apply_overrides(load_config(args.config), args.set or []))
-    out = runs.new_run_dir(args.out, args.name or f"train-{cfg.method}")
-    runs.write_json(out / "config.json", cfg)
-    print(f"jaxdt train: {cfg.method}, {cfg.rounds} rounds -> {out}", flush=True)
-    history = slam.run(cfg, progress=True)
+    primary = parallel.is_primary()
+    if args.resume:
+        run = pathlib.Path(args.resume)
+        if not (run / "config.json").is_file() or not slam.has_checkpoint(run / "state"):
+            raise UsageError(f"{args.resume!r} is not a resumable run folder (needs config.json and state/)")
+        raw = apply_overrides(json.loads((run / "config.json").read_text()), args.set or [])
+        cfg = slam_config(raw)
+        out = run
+    else:
+        cfg = slam_config(apply_overrides(load_config(args.config), args.set or []))
+        out = runs.new_run_dir(args.out, args.name or f"train-{cfg.method}") if primary else None
+    cfg = dataclasses.replace(cfg, log=cfg.log and primary)
+    devices = jax.devices()
+    mesh = parallel.make_mesh() if len(devices) > 1 else None
+    where = f"{len(devices)} device(s) in {jax.process_count()} process(es)"
+    if primary:
+        runs.write_json(out / "config.json", dataclasses.replace(cfg, log=True))
+        print(f"jaxdt train: {cfg.method}, {cfg.rounds} rounds on {where} -> {out}", flush=True)
+    try:
+        history = slam.run(cfg, progress=primary, mesh=mesh, resume=bool(args.resume),
+                           checkpoint_dir=None if out is None else out / "state")  # fmt: skip
+    except ValueError as e:  # e.g. num_envs not divisible by the device count, changed config
+        raise UsageError(str(e)) from e
     policy = history.pop("policy")
+    checksum = float(sum(np.abs(np.asarray(x, np.float64)).sum() for x in jax.tree.leaves(policy)))
+    print(f"[process {jax.process_index()}/{jax.process_count()}] policy checksum {checksum!r}", flush=True)
+    if not primary:
+        return 0
     history.pop("buffer", None)
     history.pop("twin", None)
     history["summary"] = slam.summary(history)
@@ -149,6 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting (repeatable)")
     t.add_argument("--name", help="run folder name (default train-<method>)")
     t.add_argument("--out", default="runs", help="parent folder of run folders")
+    t.add_argument("--resume", metavar="RUN", help="continue RUN (a run folder) after its last finished round")
+    d = t.add_argument_group("several processes / hosts (jax.distributed; see docs/SCALING.md)")
+    d.add_argument("--distributed", action="store_true", help="join a multi-process run")
+    d.add_argument("--coordinator", help="HOST:PORT of process 0 (default $JAXDT_COORDINATOR_ADDRESS)")
+    d.add_argument("--num-processes", type=int, help="processes in the run (default $JAXDT_NUM_PROCESSES)")
+    d.add_argument("--process-id", type=int, help="this process, 0..N-1 (default $JAXDT_PROCESS_ID)")
+    d.add_argument("--heartbeat-timeout", type=int, default=30, metavar="S",
+                   help="seconds after which a silent peer fails the run (default 30)")
     t.set_defaults(fn=cmd_train)
     e = sub.add_parser("evaluate", help="evaluate a trained run's policy in the real environment")
     e.add_argument("run", help="a run folder, e.g. runs/train-dt-rppo")

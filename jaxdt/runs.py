@@ -8,6 +8,7 @@ import pathlib
 import time
 from typing import Any
 
+import jax
 import numpy as np
 
 
@@ -45,20 +46,21 @@ def write_json(path: pathlib.Path, obj: Any) -> None:
 
 def save_params(path: pathlib.Path, params: Any) -> pathlib.Path:
     """Save a pytree of arrays with orbax (a checkpoint directory)."""
-    import orbax.checkpoint as ocp
+    from jaxdt.rl.checkpoint import checkpointer
 
     path = pathlib.Path(path).resolve()
-    ckpt = ocp.StandardCheckpointer()
-    ckpt.save(path, params, force=True)
+    ckpt = checkpointer()
+    # NumPy leaves: orbax refuses host-local jax.Arrays once jax.distributed is initialised
+    ckpt.save(path, jax.tree.map(np.asarray, jax.device_get(params)), force=True)
     ckpt.wait_until_finished()
     return path
 
 
 def load_params(path: pathlib.Path, like: Any) -> Any:
     """Restore a pytree saved by ``save_params`` into the structure of ``like``."""
-    import orbax.checkpoint as ocp
+    from jaxdt.rl.checkpoint import checkpointer
 
-    return ocp.StandardCheckpointer().restore(pathlib.Path(path).resolve(), like)
+    return checkpointer().restore(pathlib.Path(path).resolve(), like)
 
 
 def stamp() -> str:

@@ -30,10 +30,12 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import jaxdt
+from jaxdt import parallel
 from jaxdt.envs.twin import TwinModel, TwinUAV
+from jaxdt.rl import checkpoint as ckpt
 from jaxdt.rl import ppo
 from jaxdt.twin import buffer as fusion
-from jaxdt.twin import models
+from jaxdt.twin import gpr, models
 
 METHODS = ("dt-rppo", "dt-ppo", "ideal-ppo")
 
@@ -163,10 +165,10 @@ def _deploy_fn(env, pcfg: ppo.PPOConfig, slots: int, delta_min: float, window: i
     return _CACHE[key]
 
 
-def _train_fn(pcfg: ppo.PPOConfig, twin_env, example_params):
-    key = ("train", pcfg, twin_env)
+def _train_fn(pcfg: ppo.PPOConfig, twin_env, example_params, mesh=None):
+    key = ("train", pcfg, twin_env, mesh)
     if key not in _CACHE:
-        _CACHE[key] = jax.jit(ppo.make_train(pcfg, twin_env, example_params))
+        _CACHE[key] = jax.jit(ppo.make_train(pcfg, twin_env, example_params, mesh=mesh))
     return _CACHE[key]
 
 
@@ -180,7 +182,7 @@ def fit_twin(buf: fusion.FusionBuffer, counts, demand_prior, env_cfg, cfg: SlamC
     """
     t0 = time.perf_counter()
     X, Y, mask = fusion.as_arrays(buf, lambda p: p.gains_db)
-    init = None if previous is None else previous["channel_gp"]
+    init = None if previous is None else previous["gp_warm"]
     cmap, gp = models.fit_channel_map(
         np.asarray(X), np.asarray(Y), np.asarray(mask), env_cfg.area_size, cfg.grid_size,
         num_steps=cfg.gp_steps, init=init,
@@ -199,16 +201,31 @@ def fit_twin(buf: fusion.FusionBuffer, counts, demand_prior, env_cfg, cfg: SlamC
     packets, slots = np.asarray(counts)
     demand = models.update_demand(demand_prior, jnp.asarray(packets), jnp.asarray(slots))
     twin = TwinModel(channel=cmap, motion=mot, demand=demand)
-    return twin, {"channel_gp": gp, "fit_channel_s": t1 - t0, "fit_motion_s": t2 - t1, "samples": int(mask.sum())}
+    return twin, {"channel_gp": gp, "gp_warm": gpr.warm_start(gp), "fit_channel_s": t1 - t0,
+                  "fit_motion_s": t2 - t1, "samples": int(mask.sum())}  # fmt: skip
 
 
 # --- the whole algorithm ----------------------------------------------------------------------------
 
 
-def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progress: bool = False) -> dict:
+def run(
+    cfg: SlamConfig,
+    callback: Callable[[dict], None] | None = None,
+    progress: bool = False,
+    *,
+    mesh=None,
+    checkpoint_dir=None,
+    resume: bool = False,
+) -> dict:
     """Run one method. -> {"interactions": [...], "secure_throughput": [...], ...} per round.
 
     progress: a tqdm bar over rounds (with ETA) on stderr.
+    mesh: a ``jaxdt.parallel`` mesh: the twin rollouts and PPO minibatches are sharded over its
+      devices (of one process, or of all processes after ``jax.distributed``). The real-env
+      sampler and the GP fits are small and run, identically, in every process.
+    checkpoint_dir: after every round the whole DT-SLAM state (policy, real env state, fusion
+      buffer, demand counts, RNG key, GP warm start, history) is saved there (by process 0);
+      ``resume=True`` continues from it, exactly as the uninterrupted run would have.
     """
     if cfg.method == "ideal-ppo":
         return run_ideal(cfg, callback)
@@ -237,8 +254,18 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progres
     previous = None
     t_slot = jnp.zeros((), jnp.int32)
     interactions = 0
-    bar = tqdm(total=cfg.rounds, desc=cfg.method, unit="round", disable=not progress)
-    for r in range(cfg.rounds):
+    first = 0
+    loop = {"policy": policy, "state": state, "buf": buf, "counts": counts, "key": key, "t_slot": t_slot}
+    if resume:
+        if checkpoint_dir is None or not has_checkpoint(checkpoint_dir):
+            raise FileNotFoundError(f"no DT-SLAM checkpoint to resume in {checkpoint_dir!r}")
+        loop, meta = load_checkpoint(checkpoint_dir, loop, cfg)
+        policy, state, buf, counts, key, t_slot = (loop[k] for k in ("policy", "state", "buf", "counts", "key", "t_slot"))
+        history, interactions, first = meta["history"], meta["interactions"], meta["round"] + 1
+        previous = {"gp_warm": meta["gp_warm"]}
+        _print(cfg, f"[{cfg.method}] resumed after round {first}/{cfg.rounds} from {checkpoint_dir}")
+    bar = tqdm(total=cfg.rounds, initial=first, desc=cfg.method, unit="round", disable=not progress)
+    for r in range(first, cfg.rounds):
         key, k_dep, k_train = jax.random.split(key, 3)
         state, buf, counts_new, metrics = deploy(k_dep, policy["actor"], state, buf, counts, t_slot)
         t_slot = t_slot + cfg.deploy_slots
@@ -257,20 +284,27 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progres
         # inter-DT learning
         twin_params = twin_env.make_params(real_env.cfg, twin)
         if train is None:
-            train = _train_fn(pcfg, twin_env, twin_params)
+            train = _train_fn(pcfg, twin_env, twin_params, mesh)
         t0 = time.perf_counter()
-        out = train(k_train, twin_params, policy)
-        policy = out["train_state"].params
-        jax.block_until_ready(policy)
+        if mesh is None:
+            out = train(k_train, twin_params, policy)
+        else:  # global arrays over every process's devices in, host values out
+            out = train(*parallel.put_replicated((k_train, twin_params, policy), mesh))
+        out = {"metrics": parallel.to_host(out["metrics"]), "policy": parallel.to_host(out["train_state"].params)}
+        policy = jax.tree.map(jnp.asarray, out["policy"])
         history["train_s"].append(time.perf_counter() - t0)
         history["twin_return"].append(float(out["metrics"]["episode_return"][-1]))
-        history["twin_mismatch"].append(float(jnp.mean(out["metrics"]["mismatch"])))
-        history["twin_bonus"].append(float(jnp.mean(out["metrics"]["bonus"])))
+        history["twin_mismatch"].append(float(np.mean(out["metrics"]["mismatch"])))
+        history["twin_bonus"].append(float(np.mean(out["metrics"]["bonus"])))
         row = {k: v[-1] for k, v in history.items() if isinstance(v, list) and v}
         _print(cfg, f"[{cfg.method}] round {r + 1}/{cfg.rounds}: interactions {interactions:6d}  "
                     f"real secure throughput {row['secure_throughput']:7.3f} Mbit/slot  "
                     f"samples {row['samples']:4d}  channel err {row['channel_error_db']:5.2f} dB  "
                     f"fit {row['fit_s']:5.1f}s train {row['train_s']:5.1f}s")  # fmt: skip
+        if checkpoint_dir is not None and parallel.is_primary():
+            loop = {"policy": policy, "state": state, "buf": buf, "counts": counts, "key": key, "t_slot": t_slot}
+            save_checkpoint(checkpoint_dir, loop, {"round": r, "interactions": interactions, "history": history,
+                                                   "gp_warm": fit["gp_warm"]}, cfg)  # fmt: skip
         bar.set_postfix(secure=f"{row['secure_throughput']:.2f}", samples=row["samples"])
         bar.update()
         if callback is not None:
@@ -278,8 +312,65 @@ def run(cfg: SlamConfig, callback: Callable[[dict], None] | None = None, progres
     bar.close()
     history["policy"] = policy
     history["buffer"] = buf
-    history["twin"] = twin
+    history["twin"] = twin if first < cfg.rounds else None
     return history
+
+
+# --- checkpoints of the whole algorithm ---------------------------------------------------------
+
+
+def has_checkpoint(folder) -> bool:
+    import pathlib
+
+    return (pathlib.Path(folder) / "progress.json").is_file()
+
+
+def save_checkpoint(folder, loop: dict, meta: dict, cfg: SlamConfig) -> None:
+    """Arrays (policy, env state, buffer, counts, key, slot) with orbax; round, history and the
+    GP warm start (float64, exact in JSON) in progress.json -- written last, so a checkpoint that
+    has a progress.json is complete."""
+    import json
+    import pathlib
+
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    ckpt.save(folder / "arrays", loop)
+    (params, x_scale, y_std) = meta["gp_warm"]
+    warm = {"amplitude": float(params.amplitude), "length_scale": float(params.length_scale),
+            "noise": float(params.noise), "x_scale": float(x_scale), "y_std": np.asarray(y_std).tolist()}  # fmt: skip
+    body = {"round": meta["round"], "interactions": meta["interactions"], "history": meta["history"],
+            "gp_warm": warm, "config": json.loads(_comparable(cfg))}  # fmt: skip
+    tmp = folder / "progress.json.tmp"
+    tmp.write_text(json.dumps(body))
+    tmp.replace(folder / "progress.json")
+
+
+def load_checkpoint(folder, like: dict, cfg: SlamConfig) -> tuple[dict, dict]:
+    """-> (arrays in the structure of ``like``, meta with gp_warm as fit's warm start)."""
+    import json
+    import pathlib
+
+    folder = pathlib.Path(folder)
+    meta = json.loads((folder / "progress.json").read_text())
+    if _comparable(meta["config"]) != _comparable(cfg):
+        raise ValueError(f"the checkpoint in {folder} was written by a different configuration "
+                         "(only rounds and log may change on resume)")  # fmt: skip
+    loop = ckpt.restore(folder / "arrays", like)
+    w = meta["gp_warm"]
+    f64 = lambda v: np.asarray(v, np.float64)  # noqa: E731
+    meta["gp_warm"] = (gpr.GPParams(f64(w["amplitude"]), f64(w["length_scale"]), f64(w["noise"])),
+                       f64(w["x_scale"]), f64(w["y_std"]))  # fmt: skip
+    return loop, meta
+
+
+def _comparable(cfg) -> str:
+    """A config as canonical JSON without the fields a resume may change."""
+    import json
+
+    from jaxdt import runs
+
+    d = cfg if isinstance(cfg, dict) else runs.to_jsonable(cfg)
+    return json.dumps({k: v for k, v in d.items() if k not in ("rounds", "log")}, sort_keys=True)
 
 
 def channel_error_db(twin: TwinModel, real_params, key, num: int = 512) -> float:

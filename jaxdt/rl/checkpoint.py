@@ -23,6 +23,20 @@ import jax
 import numpy as np
 
 
+def checkpointer():
+    """An orbax StandardCheckpointer local to this process.
+
+    In a multi-process run orbax would otherwise make every save/restore a barrier of all
+    processes; ours hold host (NumPy) values that are the same everywhere, written by process 0
+    alone (``jaxdt.parallel.is_primary``) and read by each process on resume.
+    """
+    import orbax.checkpoint as ocp
+
+    me = jax.process_index()
+    options = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    return ocp.StandardCheckpointer(multiprocessing_options=options)
+
+
 def _to_saveable(tree: Any) -> Any:
     """Leaves as NumPy arrays (Python scalars in env params/state become 0-d arrays)."""
     return jax.tree.map(np.asarray, jax.device_get(tree))
@@ -31,10 +45,8 @@ def _to_saveable(tree: Any) -> Any:
 def save(path, runner: Any) -> pathlib.Path:
     """Write ``runner`` (a ``RunnerState`` or any pytree of arrays) to the directory ``path``
     (overwritten if it exists). Returns the absolute path."""
-    import orbax.checkpoint as ocp
-
     path = pathlib.Path(path).resolve()
-    ckpt = ocp.StandardCheckpointer()
+    ckpt = checkpointer()
     ckpt.save(path, _to_saveable(runner), force=True)
     ckpt.wait_until_finished()
     return path
@@ -47,15 +59,13 @@ def restore(path, like: Any) -> Any:
     abstract one from ``template`` (``jax.ShapeDtypeStruct`` leaves). Leaves come back as jax
     arrays with ``like``'s dtypes; Python-scalar leaves of ``like`` come back as Python scalars.
     """
-    import orbax.checkpoint as ocp
-
     leaves, treedef = jax.tree.flatten(like)
     abstract = [
         jax.ShapeDtypeStruct(np.shape(x), x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype)
         for x in leaves
     ]
     target = jax.tree.unflatten(treedef, abstract)
-    restored = ocp.StandardCheckpointer().restore(pathlib.Path(path).resolve(), target)
+    restored = checkpointer().restore(pathlib.Path(path).resolve(), target)
     out = []
     for template_leaf, value in zip(leaves, jax.tree.leaves(restored), strict=True):
         if isinstance(template_leaf, bool | int | float):
@@ -70,4 +80,4 @@ def template(train, key: jax.Array, params_of_env=None, init_params=None) -> Any
     return jax.eval_shape(train.init, key, params_of_env, init_params)
 
 
-__all__ = ["restore", "save", "template"]
+__all__ = ["checkpointer", "restore", "save", "template"]

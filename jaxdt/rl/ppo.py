@@ -23,6 +23,11 @@ minimal PPO:
 - Everything the loop carries is one pytree (``RunnerState``), so it can be checkpointed
   (``jaxdt.rl.checkpoint``); ``train.init(key, ...) -> RunnerState`` and jitted
   ``train.run(runner, num_updates) -> (runner, metrics)`` run training in chunks.
+- ``mesh=`` (``jaxdt.parallel.make_mesh()``) shards the envs, the rollout and every minibatch
+  over devices -- of one process or of many after ``jax.distributed`` -- with the networks
+  replicated; XLA's partitioner inserts the gradient all-reduce. The arithmetic is the same as
+  on one device (the same global batch, permutation and minibatches), so results agree across
+  device counts up to float summation order.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ import numpy as np
 import optax
 from flax import struct
 
+from jaxdt import parallel
 from jaxdt.rl.distributions import make_distribution_head
 from jaxdt.rl.networks import ACTIVATIONS, Actor, Critic, init_actor_critic
 
@@ -328,6 +334,7 @@ def make_train(
     *,
     reward_fn: Callable[[jax.Array, dict], jax.Array] | None = None,
     action_mask_fn: Callable[[Any, Any], Any] | None = None,
+    mesh=None,
 ) -> Callable[[jax.Array], dict]:
     """Build ``train(key) -> {"runner_state", "train_state", "metrics"}``.
 
@@ -343,7 +350,16 @@ def make_train(
     value_loss, entropy, approx_kl, clip_fraction of the *updated* networks on a random
     minibatch of the update (against the rollout policy and critic); one per ``log_info_keys``
     (mean over the rollout's steps and envs).
+
+    ``mesh`` (a 1-D ``jax.sharding.Mesh``, see ``jaxdt.parallel``): envs and minibatches are
+    sharded over its devices, parameters and optimiser state replicated; ``num_envs`` and the
+    minibatch size must be multiples of the device count.
     """
+    parallel.check_divisible("PPOConfig.num_envs", config.num_envs, mesh)
+    parallel.check_divisible("PPOConfig.minibatch_size (num_envs * num_steps / num_minibatches)",
+                             config.minibatch_size, mesh)
+    shard = lambda tree, axis=0: parallel.constrain_batch(tree, mesh, axis)  # noqa: E731
+    replicate = lambda tree: parallel.constrain_replicated(tree, mesh)  # noqa: E731
     actor, critic, head = make_actor_critic(config, env, env_params)
     tx = make_optimizer(config)
     n_envs, n_steps = config.num_envs, config.num_steps
@@ -391,7 +407,7 @@ def make_train(
             head.to_action(raw_action),
             params_env,
         )
-        obs = obs.astype(jnp.float32)
+        obs, env_state = shard((obs.astype(jnp.float32), env_state))
 
         done = jnp.logical_or(terminated, truncated)
         ep = runner.episodes
@@ -456,12 +472,15 @@ def make_train(
         minibatches = jax.tree.map(
             lambda x: x[order].reshape(config.num_minibatches, -1, *x.shape[1:]), batch
         )
+        # each minibatch is split over the devices: per-device gradients, XLA all-reduces them
+        minibatches = shard(minibatches, axis=1)
         train, _ = jax.lax.scan(minibatch_step, train, minibatches)
         return (train, batch, rng), jax.tree.map(lambda x: x[0], minibatches)
 
     def update_step(runner: RunnerState, _):
         """Rollout -> GAE -> epochs of minibatch updates -> metrics for this update."""
         runner, traj = jax.lax.scan(env_step, runner, None, n_steps)
+        traj = shard(traj, axis=1)  # [T, N, ...]: envs over devices
         advantages, targets = advantages_of(traj, runner.train.params, runner.obs)
 
         batch = {
@@ -529,19 +548,20 @@ def make_train(
         ep = env_params if params_of_env is None else params_of_env
         key_init, key_reset, key_run = jax.random.split(key, 3)
         obs, env_state = reset_envs(jax.random.split(key_reset, n_envs), ep)
-        obs = obs.astype(jnp.float32)
+        obs, env_state = shard((obs.astype(jnp.float32), env_state))
         params = (
             init_actor_critic(key_init, actor, critic, obs[0])
             if init_params is None
             else init_params
         )
+        params = replicate(params)
         return RunnerState(
-            train=TrainState(params, tx.init(params), jnp.zeros((), jnp.int32)),
+            train=TrainState(params, replicate(tx.init(params)), jnp.zeros((), jnp.int32)),
             env_state=env_state,
             obs=obs,
             rng=key_run,
             update=jnp.zeros((), jnp.int32),
-            episodes=EpisodeStats.zeros(n_envs),
+            episodes=shard(EpisodeStats.zeros(n_envs)),
             env_params=params_of_env,
         )
 

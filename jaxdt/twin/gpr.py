@@ -364,9 +364,9 @@ def fit(
     valid slots (None: all valid). N is the buffer capacity: any fill level reuses
     one compilation per (N, d, K, options).
     num_steps: most L-BFGS iterations (stops early once |grad| < tol); 0 keeps init.
-    init: GPParams in standardised units used as given, or a previous GPModel whose
-    hyperparameters are carried over in original units (warm start); None picks
-    them from the data.
+    init: GPParams in standardised units used as given, or a previous GPModel (or its
+    ``warm_start``) whose hyperparameters are carried over in original units (warm
+    start); None picks them from the data.
     fit_subset: hyperparameters are fitted on at most this many random valid points
     (O(S^3) per iteration); the model is then conditioned on all valid points.
     key: PRNG key for that subset (default PRNGKey(0)).
@@ -376,12 +376,20 @@ def fit(
         X, Y, mask, single = _as_arrays(X, Y, mask)
         if isinstance(init, GPModel):
             init = (init.params, init.x_scale, init.y_std)
+        elif isinstance(init, tuple):
+            pass  # (GPParams, x_scale, y_std) of a previous model: warm_start(model), checkpointable
         elif init is not None:
             init = (init, None, None)  # standardised units of this fit: used as given
         init = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), init)
         key = jax.random.PRNGKey(0) if key is None else key
         model = _fit_jit(X, Y, mask, key, init, num_steps=num_steps, fit_subset=fit_subset, tol=tol)
     return model.replace(single_output=single)
+
+
+def warm_start(model: GPModel) -> tuple:
+    """What ``fit(..., init=)`` carries over from a previous model: (params, x_scale, y_std),
+    float64 host arrays -- small enough to checkpoint instead of the whole model."""
+    return jax.tree.map(lambda a: np.asarray(a, np.float64), (model.params, model.x_scale, model.y_std))
 
 
 def _lml_public(params, X, Y, mask, units):
