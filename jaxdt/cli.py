@@ -4,6 +4,7 @@
     jaxdt train --resume RUN [--set rounds=N]          # continue a run from its last round
     jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
+    jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...]
     jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs]
     jaxdt bench NAME [--quick]
 
@@ -138,6 +139,52 @@ def cmd_train(args) -> int:
     return 0
 
 
+def parse_grid(items: list[str]) -> dict:
+    """``["jamming_power_dbm=18,24,30", "jam_scheme=fixed_jamming,mode_switching"]`` -> grid."""
+    grid = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"--grid {item!r}: expected FIELD=V1,V2,..., e.g. --grid jamming_power_dbm=18,24,30")
+        name, values = item.split("=", 1)
+        grid[name.strip()] = [parse_value(v.strip()) for v in values.split(",") if v.strip()]
+    return grid
+
+
+def cmd_sweep(args) -> int:
+    import jax
+
+    from jaxdt import parallel, runs, sweep
+
+    if not args.grid:
+        raise UsageError("give at least one --grid FIELD=V1,V2,..., e.g. --grid jamming_power_dbm=18,24,30")
+    raw = apply_overrides({"grid": parse_grid(args.grid), "seeds": args.seeds}, args.set or [])
+    fields = set(sweep.SweepConfig.__dataclass_fields__)
+    if set(raw) - fields:
+        raise UsageError(f"unknown setting(s) {sorted(set(raw) - fields)}; valid: {sorted(fields)}")
+    try:
+        cfg = sweep.SweepConfig(**raw)
+    except (ValueError, TypeError) as e:
+        raise UsageError(str(e)) from e
+    mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
+    out = runs.new_run_dir(args.out, args.name or "sweep")
+    runs.write_json(out / "config.json", cfg)
+    result = sweep.run(cfg, mesh=mesh)
+    runs.write_json(out / "sweep.json", result)
+    import csv
+
+    with open(out / "sweep.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        names = list(cfg.grid)
+        w.writerow(names + [f"{m}_{k}" for m in sweep.METRICS for k in ("mean", "ci95")])
+        for i, p in enumerate(result["points"]):
+            w.writerow([p[n] for n in names] + [result[m][k][i] for m in sweep.METRICS for k in ("mean", "ci95")])
+    from jaxdt.experiments import plots
+
+    fig = plots.sweep_figure(result, out / "sweep.png")
+    print(f"wrote {out / 'sweep.json'}, {out / 'sweep.csv'}, {fig}")
+    return 0
+
+
 def cmd_evaluate(args) -> int:
     from jaxdt import runs
     from jaxdt.experiments import common
@@ -199,6 +246,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("run", help="a run folder, e.g. runs/train-dt-rppo")
     e.add_argument("--slots", type=int, default=200)
     e.set_defaults(fn=cmd_evaluate)
+    w = sub.add_parser("sweep", help="train PPO on a grid of scenarios x seeds in one compiled program")
+    w.add_argument("--grid", action="append", metavar="FIELD=V1,V2", help="a scenario field and its values (repeatable)")
+    w.add_argument("--seeds", type=int, default=3)
+    w.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="SweepConfig fields: total_timesteps=..., scenario.num_uavs=..., ppo.num_envs=...")
+    w.add_argument("--name", help="run folder name (default sweep)")
+    w.add_argument("--out", default="runs")
+    w.set_defaults(fn=cmd_sweep)
     r = sub.add_parser("reproduce", help="reproduce a figure of the paper (or all)")
     r.add_argument("name")
     r.add_argument("--quick", action="store_true", help="CI-sized run")

@@ -126,6 +126,7 @@ class ScenarioConfig:
             fixed_jammer=jnp.asarray(self.fixed_jammer, jnp.int32),
             randomize_world=jnp.asarray(self.randomize_world),
             world_seed=jnp.asarray(self.world_seed, jnp.uint32),
+            gu_mask=jnp.ones((self.num_gus,), jnp.float32),
             follower_params=None,
         )
 
@@ -184,6 +185,9 @@ class EnvParams:
     fixed_jammer: jnp.ndarray
     randomize_world: jnp.ndarray
     world_seed: jnp.ndarray
+    # [Q] 1 = GU exists, 0 = padding: a batch of scenarios with different numbers of GUs shares
+    # one shape (the largest); padded GUs generate nothing, send nothing, are observed as zeros.
+    gu_mask: jnp.ndarray
     follower_params: Any = None  # parameters of a learned follower policy
     world: Any = None  # the fixed hidden world (a jaxdt.envs.world.World), set by the env
     twin: Any = None  # the digital twin's models (jaxdt.envs.twin.TwinModel), twin env only

@@ -134,7 +134,7 @@ class SecureUAV(Environment):
             time=jnp.asarray(0, jnp.int32),
             uav_pos=uav_pos,
             ea_pos=ea_pos,
-            queue=jnp.full((q,), params.initial_queue_mbit),
+            queue=jnp.full((q,), params.initial_queue_mbit) * params.gu_mask,
             buffer=jnp.zeros((z,)),
             world=world,
             g2u_db=self.initial_gains_db(world, uav_pos, params),
@@ -205,6 +205,7 @@ class SecureUAV(Environment):
         """The deterministic slot given its random draws. -> (state', SlotOutcome, scalars dict)."""
         dec = actions.decode(action, params)
         bs = bs_position(params)
+        arrivals = exo.arrivals * params.gu_mask  # padded GUs generate nothing
         max_step = params.v_max * params.t_fly
         # flying sub-slot: (2); moves beyond t_f v_m are clipped to it and penalised by r_v
         norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
@@ -212,7 +213,7 @@ class SecureUAV(Environment):
         uav_pos = eavesdropper.clip_to_area(state.uav_pos + step, params)
         ea_pos, ea_mismatch, ea_speeding = self.follow(state, uav_pos, dec, params, bs, exo)
         ch, g2u_db, ch_mismatch = self.channels(state, uav_pos, ea_pos, exo, params)
-        out = network.run_slot(state.queue, state.buffer, dec, ch, exo.arrivals, params)
+        out = network.run_slot(state.queue, state.buffer, dec, ch, arrivals, params)
         # penalties and reward (18); the follower's reward (19)
         r_f = physics.collision_penalty(uav_pos, params.d_min)
         r_v = physics.speed_penalty(dec.step, max_step)
@@ -233,7 +234,7 @@ class SecureUAV(Environment):
             "throughput": out.throughput,
             "eavesdropped": out.eavesdropped,
             "secure_throughput": out.secure_throughput,
-            "generated": jnp.sum(exo.arrivals),
+            "generated": jnp.sum(arrivals),
             "collected": jnp.sum(out.collected),
             "delivered": out.throughput,
             "dropped": jnp.sum(out.dropped),
@@ -286,7 +287,7 @@ class SecureUAV(Environment):
         p_uav = physics.dbm_to_watt(params.uav_power_dbm)
         noise = physics.dbm_to_watt(params.noise_dbm)
         bw = params.bandwidth_hz
-        r = physics.rate_mbps(p_gu * physics.db_to_linear(state.g2u_db), noise, bw)
+        r = physics.rate_mbps(p_gu * physics.db_to_linear(state.g2u_db), noise, bw) * params.gu_mask[:, None]
         u2f, _ = network.link_gains(state.uav_pos, state.ea_pos, params, bs_position(params))
         s = physics.rate_mbps(p_uav * u2f, noise, bw) * (1.0 - jnp.eye(*u2f.shape, k=1))  # no self-links
         parts = [
@@ -299,7 +300,7 @@ class SecureUAV(Environment):
         ]
         if self.cfg.observation == "ideal":
             rate = self.arrival_rate(state, params) * params.packet_mbit
-            parts += [state.queue / params.uav_buffer_mbit, rate / params.rate_scale]
+            parts += [state.queue / params.uav_buffer_mbit, rate * params.gu_mask / params.rate_scale]
         return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
 
 

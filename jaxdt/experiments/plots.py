@@ -35,3 +35,28 @@ def training_curves(history: dict, path: pathlib.Path) -> pathlib.Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def sweep_figure(result: dict, path: pathlib.Path) -> pathlib.Path:
+    """A sweep: each metric vs the grid's first field, one line per combination of the others."""
+    names = list(result["grid"])
+    x_name, rest = names[0], names[1:]
+    metrics = ("secure_throughput", "throughput", "eavesdropped")
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), squeeze=False)
+    groups: dict = {}
+    for i, p in enumerate(result["points"]):
+        groups.setdefault(tuple(p[n] for n in rest), []).append(i)
+    for ax, m in zip(axes[0], metrics):
+        for label, idx in groups.items():
+            xs = [result["points"][i][x_name] for i in idx]
+            name = ", ".join(f"{n}={v}" for n, v in zip(rest, label)) or m
+            color = COLORS.get(label[0]) if label and isinstance(label[0], str) else None
+            ax.errorbar(xs, [result[m]["mean"][i] for i in idx], yerr=[result[m]["ci95"][i] for i in idx],
+                        marker="o", capsize=3, label=name, color=color)  # fmt: skip
+        ax.set(xlabel=x_name, ylabel=f"{m.replace('_', ' ')} (Mbit/slot)",
+               title=f"{m.replace('_', ' ')} (n={result['seeds']} seeds, 95% CI)")  # fmt: skip
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -2,8 +2,13 @@
 
 * ``num-gus``: secure throughput vs number of GUs (10-50) for Ideal PPO, DT-PPO and DT-RPPO;
 * ``jamming-power``: BS and EA-UAV throughput vs jamming power (18-30 dBm), fixed-jamming vs
-  mode-switching (DT-RPPO), with no-jamming as the reference.
-Each point: train, deploy the final policy in the real env, average over seeds (mean, 95% CI).
+  mode-switching, with no-jamming as the reference.
+
+num-gus: each point trains the method (DT-SLAM or Ideal PPO), deploys the final policy in the
+real env and averages over seeds (mean, 95% CI). jamming-power compares jamming schemes, not
+learning methods: its 3 schemes x 5 powers x seeds policies are trained by PPO directly in the
+real env, all in ONE compiled program (``jaxdt.sweep``, sharded over the devices), and each
+point reports the mean of the last 20% of training.
 """
 
 from __future__ import annotations
@@ -27,22 +32,56 @@ def final_deployment(cfg: slam.SlamConfig, slots: int) -> dict:
     return {k: float(tr[k].mean()) for k in ("secure_throughput", "throughput", "eavesdropped")}
 
 
+def jamming_power(name: str, out, quick: bool, seeds: int):
+    import jax
+
+    from jaxdt import parallel, sweep
+
+    values = [18.0, 30.0] if quick else [18.0, 21.0, 24.0, 27.0, 30.0]
+    schemes = ["fixed_jamming", "mode_switching", "no_jamming"]
+    cfg = sweep.SweepConfig(
+        grid={"jam_scheme": schemes, "jamming_power_dbm": values}, seeds=seeds,
+        total_timesteps=1600 if quick else 150_000,
+        ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 4, "hidden_sizes": [32, 32] if quick else [128, 128]},
+    )  # fmt: skip
+    folder = common.experiment_dir(out, name, quick)
+    mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
+    res = sweep.run(cfg, mesh=mesh)
+    metrics = ("throughput", "eavesdropped", "secure_throughput")
+    lines = {}
+    for scheme in schemes:
+        idx = [i for i, p in enumerate(res["points"]) if p["jam_scheme"] == scheme]
+        lines[scheme] = {m: {"mean": [res[m]["mean"][i] for i in idx], "ci95": [res[m]["ci95"][i] for i in idx]}
+                         for m in metrics}  # fmt: skip
+    result = {"values": values, "field": "jamming_power_dbm", "seeds": seeds, "lines": lines,
+              "trained_by": "PPO in the real env, one compiled sweep (jaxdt.sweep)", "sweep": res,
+              "config": cfg}  # fmt: skip
+    fig, axes = plots.plt.subplots(1, 3, figsize=(16, 4))
+    for ax, m in zip(axes, metrics):
+        for label, line in lines.items():
+            ax.errorbar(values, line[m]["mean"], yerr=line[m]["ci95"], marker="o", capsize=3, label=label,
+                        color=plots.COLORS.get(label))  # fmt: skip
+        ax.set(xlabel="jamming power (dBm)", ylabel=f"{m.replace('_', ' ')} (Mbit/slot)",
+               title=f"{'BS throughput' if m == 'throughput' else m.replace('_', ' ')} (n={seeds})")  # fmt: skip
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(folder / f"{name}.png", dpi=120)
+    plots.plt.close(fig)
+    common.save(folder, name, result)
+    return folder
+
+
 def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     seeds = seeds or (1 if quick else 5)
+    if name == "jamming-power":
+        return jamming_power(name, out, quick, seeds)
     slots = 40 if quick else 200
     folder = common.experiment_dir(out, name, quick)
     base = base_config(quick)
-    if name == "num-gus":
-        values = [10, 30] if quick else [10, 20, 30, 40, 50]
-        lines = {m: dataclasses.replace(base, method=m) for m in slam.METHODS}
-        field, xlabel = "num_gus", "number of GUs"
-        metrics = ("secure_throughput",)
-    else:
-        values = [18.0, 30.0] if quick else [18.0, 21.0, 24.0, 27.0, 30.0]
-        lines = {s: dataclasses.replace(base, scenario={"jam_scheme": s})
-                 for s in ("fixed_jamming", "mode_switching", "no_jamming")}  # fmt: skip
-        field, xlabel = "jamming_power_dbm", "jamming power (dBm)"
-        metrics = ("throughput", "eavesdropped")
+    values = [10, 30] if quick else [10, 20, 30, 40, 50]
+    lines = {m: dataclasses.replace(base, method=m) for m in slam.METHODS}
+    field, xlabel = "num_gus", "number of GUs"
+    metrics = ("secure_throughput",)
     result = {"values": values, "field": field, "seeds": seeds, "lines": {}}
     for label, cfg in lines.items():
         per_value = []
