@@ -60,6 +60,9 @@ class SlamConfig:
     ppo: dict = field(default_factory=dict)
     seed: int = 0
     log: bool = True
+    # Ideal PPO's budget in env steps (x Z real interactions); None = the DT methods' real budget
+    # (rounds x deploy_slots slots), so the methods compare at equal real interactions.
+    ideal_steps: int | None = None
 
     def __post_init__(self):
         def check(name, ok, expected):
@@ -72,6 +75,8 @@ class SlamConfig:
         check("grid_size", isinstance(self.grid_size, int) and 4 <= self.grid_size <= 256, "an integer in [4, 256]")
         check("motion_capacity", isinstance(self.motion_capacity, int) and 8 <= self.motion_capacity <= 1024,
               "an integer in [8, 1024]")
+        check("ideal_steps", self.ideal_steps is None or (isinstance(self.ideal_steps, int) and self.ideal_steps >= 1),
+              "None or an integer >= 1")
         check("kappa", math.isfinite(self.kappa) and self.kappa >= 0, ">= 0")
         check("delta_min", math.isfinite(self.delta_min) and self.delta_min >= 0, ">= 0")
         check("demand_forget", 0.0 < self.demand_forget <= 1.0, "in (0, 1]")
@@ -391,7 +396,8 @@ def run_ideal(cfg: SlamConfig, callback=None) -> dict:
     """Ideal PPO: PPO in the real env with ideal observations; Z interactions per env step."""
     env, params = jaxdt.make("SecureUAV-v0", observation="ideal", **cfg.scenario)
     z = env.cfg.num_uavs
-    budget = cfg.rounds * cfg.deploy_slots  # the same real-interaction budget as the DT methods
+    # by default the same real-interaction budget as the DT methods
+    budget = cfg.ideal_steps or cfg.rounds * cfg.deploy_slots
     pcfg = cfg.ppo_config(budget, log_keys=("secure_throughput",))
     pcfg = dataclasses.replace(pcfg, num_envs=min(pcfg.num_envs, 4), num_steps=min(pcfg.num_steps, 25),
                                num_minibatches=2)  # fmt: skip
@@ -410,13 +416,30 @@ def run_ideal(cfg: SlamConfig, callback=None) -> dict:
 
 
 def summary(history: dict) -> dict[str, Any]:
-    """Final value and interactions to reach 95% of it (of a curve smoothed over 3 points)."""
+    """Final value (mean of the last 3 points) and the interactions after which the curve's trailing
+    3-point mean first reaches 95% of it (NaN if the final value is not positive)."""
     y = np.asarray(history["secure_throughput"], float)
     x = np.asarray(history["interactions"], float)
-    smooth = np.convolve(y, np.ones(3) / 3, mode="same") if len(y) >= 3 else y
-    final = float(np.mean(y[-max(1, len(y) // 5):]))
-    reach = x[np.argmax(smooth >= 0.95 * final)] if final > 0 and (smooth >= 0.95 * final).any() else float("nan")
+    smooth = trailing_mean(y, 3)
+    final = float(smooth[-1])
+    reach = x[np.argmax(smooth >= 0.95 * final)] if final > 0 else float("nan")
     return {"final_secure_throughput": final, "interactions_to_95pct": float(reach)}
+
+
+def trailing_mean(y, window: int) -> np.ndarray:
+    """mean(y[max(0, i - window + 1) : i + 1]) for every i (no look-ahead, no edge bias)."""
+    y = np.asarray(y, float)
+    c = np.cumsum(np.concatenate([[0.0], y]))
+    i = np.arange(1, len(y) + 1)
+    lo = np.maximum(0, i - window)
+    return (c[i] - c[lo]) / (i - lo)
+
+
+def interactions_to_reach(history: dict, level: float, window: int = 3) -> float:
+    """First interaction count at which the trailing mean reaches ``level`` (NaN if never)."""
+    smooth = trailing_mean(history["secure_throughput"], window)
+    hit = smooth >= level
+    return float(np.asarray(history["interactions"], float)[np.argmax(hit)]) if hit.any() else float("nan")
 
 
 def twin_fidelity(history: dict, cfg: SlamConfig, slots: int = 200, seed: int = 99) -> dict:

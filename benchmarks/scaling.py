@@ -1,0 +1,219 @@
+"""Scale-out: 1 vs 2 host devices, 1 vs 2 processes, and a sweep in one compile vs separate runs.
+
+    python benchmarks/scaling.py            # full run (~10 min on 2 cores)
+    python benchmarks/scaling.py --quick    # smoke run
+
+Measures, in one run on the same machine (ratios are what matter: machines are noisy):
+  * env stepping (SecureUAV-v0, random valid actions) with the batch on 1 device vs sharded over
+    2 host devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2``: one device per core);
+  * PPO training (``make_train(mesh=...)``, envs and minibatches sharded, gradients all-reduced
+    by XLA) on 1 vs 2 devices, same global batch;
+  * the same training in 2 processes of 1 device each (``jax.distributed`` on 127.0.0.1, gloo
+    collectives) vs 1 process of 1 device;
+  * a 16-scenario sweep (``jaxdt.sweep``: 16 runs in one compiled program) vs 16 separate runs,
+    each compiling its own program as a separate ``jaxdt`` process would (measured on 4, the
+    per-run cost x 16) and vs the 16 runs one after another reusing one compile.
+Writes ``benchmarks/results/scaling.json`` and ``.png``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+if "--worker" not in sys.argv:
+    os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import pathlib  # noqa: E402
+import platform  # noqa: E402
+import socket  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results"
+
+
+def train_config(quick: bool):
+    from jaxdt.rl import ppo
+
+    num_envs = 32 if quick else 256
+    return ppo.PPOConfig(total_timesteps=num_envs * 50 * 4, num_envs=num_envs, num_steps=50, num_minibatches=4,
+                         hidden_sizes=(128, 128), anneal_lr=False)  # fmt: skip
+
+
+def time_training(mesh, quick: bool, updates: int) -> float:
+    """Env steps/s of PPO training (rollout + updates), compile excluded, best of 2."""
+    import jax
+
+    import jaxdt
+    from jaxdt.rl import ppo
+
+    env, params = jaxdt.make("SecureUAV-v0")
+    cfg = train_config(quick)
+    train = ppo.make_train(cfg, env, params, mesh=mesh)
+    runner = train.init(jax.random.PRNGKey(0))
+    runner, _ = train.run(runner, updates)  # compile + warm-up
+    jax.block_until_ready(runner.train.params)
+    best = float("inf")
+    for _ in range(2):
+        t = time.perf_counter()
+        runner, m = train.run(runner, updates)
+        jax.block_until_ready(m["episode_return"])
+        best = min(best, time.perf_counter() - t)
+    return updates * cfg.batch_size / best
+
+
+def time_env(devices, num_envs: int, steps: int) -> float:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import env_throughput  # the same measurement as benchmarks/env_throughput.py
+
+    import jaxdt
+
+    env, params = jaxdt.make("SecureUAV-v0")
+    return env_throughput.time_jax(env, params, num_envs, steps, devices, repeats=2)
+
+
+def worker(args) -> None:
+    """One process of the 2-process measurement (launched by ``main``)."""
+    from jaxdt import parallel
+
+    parallel.initialize(f"127.0.0.1:{args.port}", args.num_processes, args.process_id, heartbeat_timeout_s=60)
+    rate = time_training(parallel.make_mesh(), args.quick, args.updates)
+    if parallel.is_primary():
+        print(json.dumps({"train_steps_per_s": rate}), flush=True)
+
+
+def two_processes(quick: bool, updates: int) -> float:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1", "JAX_PLATFORMS": "cpu"}
+    cmd = [sys.executable, __file__, "--worker", "--port", str(port), "--num-processes", "2",
+           "--updates", str(updates)] + (["--quick"] if quick else [])  # fmt: skip
+    procs = [subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, text=True)
+             for i in range(2)]  # fmt: skip
+    outs = [p.communicate(timeout=900)[0] for p in procs]
+    if any(p.returncode for p in procs):
+        raise RuntimeError(f"2-process run failed: {outs}")
+    line = [x for x in outs[0].splitlines() if x.startswith("{")][-1]
+    return json.loads(line)["train_steps_per_s"]
+
+
+def sweep_vs_separate(quick: bool) -> dict:
+    import jax
+
+    from jaxdt import sweep
+    from jaxdt.rl import ppo
+
+    powers = [18.0 + 12.0 * i / 15 for i in range(16)]
+    cfg = sweep.SweepConfig(grid={"jamming_power_dbm": powers}, seeds=1, total_timesteps=16 * 50 * (2 if quick else 10),
+                            ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 4, "hidden_sizes": [64, 64]})  # fmt: skip
+    t = time.perf_counter()
+    res = sweep.run(cfg, log=False)
+    t_sweep = time.perf_counter() - t
+    env, params, _ = sweep.build(cfg)
+    pcfg = cfg.ppo_config()
+    key = jax.random.PRNGKey(0)
+    # separate runs, each with its own compile (what 16 separate processes would pay)
+    measured = 2 if quick else 4
+    t = time.perf_counter()
+    for i in range(measured):
+        one = jax.tree.map(lambda x, i=i: x[i], params)
+        fn = jax.jit(ppo.make_train(pcfg, env, env.default_params))  # a fresh function: a fresh compile
+        jax.block_until_ready(fn(key, one)["metrics"]["episode_return"])
+    per_separate = (time.perf_counter() - t) / measured
+    # separate runs sharing one compile (params are data): execution only
+    fn = jax.jit(ppo.make_train(pcfg, env, env.default_params))
+    jax.block_until_ready(fn(key, jax.tree.map(lambda x: x[0], params))["metrics"]["episode_return"])
+    t = time.perf_counter()
+    for i in range(16):
+        jax.block_until_ready(fn(key, jax.tree.map(lambda x, i=i: x[i], params))["metrics"]["episode_return"])
+    t_warm = time.perf_counter() - t
+    return {"scenarios": 16, "sweep_s": t_sweep, "sweep_compile_s": res["compile_s"], "sweep_run_s": res["run_s"],
+            "separate_runs_s": 16 * per_separate, "separate_measured": measured,
+            "separate_one_compile_s": t_warm,
+            "speedup_vs_separate": 16 * per_separate / t_sweep,
+            "speedup_vs_one_compile_sequential": t_warm / res["run_s"]}  # fmt: skip
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--num-processes", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--process-id", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--updates", type=int, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    updates = args.updates or (2 if args.quick else 6)
+    if args.worker:
+        args.updates = updates
+        return worker(args)
+
+    import jax
+
+    import jaxdt
+    from jaxdt import parallel
+
+    devices = jax.devices()
+    if len(devices) < 2:
+        raise SystemExit("needs 2 host devices: XLA_FLAGS=--xla_force_host_platform_device_count=2")
+    one, two = parallel.make_mesh(devices[:1]), parallel.make_mesh(devices[:2])
+    res: dict = {
+        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "devices": len(devices)},
+        "versions": {"jax": jax.__version__, "jaxdt": jaxdt.__version__},
+        "command": "python benchmarks/scaling.py" + (" --quick" if args.quick else ""),
+    }
+    n_env, steps = (256, 20) if args.quick else (4096, 50)
+    e1, e2 = time_env(devices[:1], n_env, steps), time_env(devices[:2], n_env, steps)
+    res["env"] = {"num_envs": n_env, "one_device": e1, "two_devices": e2, "speedup": e2 / e1}
+    print(f"env stepping ({n_env} envs): {e1:,.0f} -> {e2:,.0f} steps/s on 2 devices ({e2 / e1:.2f}x)", flush=True)
+    t1, t2 = time_training(one, args.quick, updates), time_training(two, args.quick, updates)
+    cfg = train_config(args.quick)
+    res["train_devices"] = {"num_envs": cfg.num_envs, "one_device": t1, "two_devices": t2, "speedup": t2 / t1}
+    print(f"PPO training ({cfg.num_envs} envs): {t1:,.0f} -> {t2:,.0f} steps/s on 2 devices ({t2 / t1:.2f}x)", flush=True)
+    p2 = two_processes(args.quick, updates)
+    res["train_processes"] = {"one_process": t1, "two_processes": p2, "speedup": p2 / t1}
+    print(f"PPO training, 2 processes x 1 device (gloo): {p2:,.0f} steps/s ({p2 / t1:.2f}x one process)", flush=True)
+    res["sweep"] = sweep_vs_separate(args.quick)
+    s = res["sweep"]
+    print(f"16-scenario sweep: {s['sweep_s']:.1f} s vs {s['separate_runs_s']:.1f} s as separate runs "
+          f"({s['speedup_vs_separate']:.1f}x); vs one-compile sequential runs: execution "
+          f"{s['speedup_vs_one_compile_sequential']:.2f}x", flush=True)  # fmt: skip
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = "scaling_quick" if args.quick else "scaling"
+    (out / f"{name}.json").write_text(json.dumps(res, indent=2))
+    plot(res, out / f"{name}.png")
+    print(f"wrote {out / name}.json and .png")
+    return res
+
+
+def plot(res: dict, path: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    labels = ["env stepping\n1 -> 2 devices", "PPO training\n1 -> 2 devices", "PPO training\n1 -> 2 processes"]
+    speedups = [res["env"]["speedup"], res["train_devices"]["speedup"], res["train_processes"]["speedup"]]
+    ax[0].bar(labels, speedups, color=["tab:blue", "tab:orange", "tab:green"])
+    ax[0].axhline(2.0, color="k", ls="--", lw=1, label="ideal (2x)")
+    ax[0].set(ylabel="speed-up", title="scaling on a 2-core machine")
+    ax[0].legend()
+    s = res["sweep"]
+    ax[1].bar(["16 separate runs", "16 runs, one compile,\none after another", "one sweep"],
+              [s["separate_runs_s"], s["separate_one_compile_s"] + s["sweep_compile_s"], s["sweep_s"]],
+              color=["tab:gray", "tab:blue", "tab:red"])  # fmt: skip
+    ax[1].set(ylabel="wall time (s)", title="16-scenario sweep")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
