@@ -106,6 +106,10 @@ def test_cli_train_writes_a_run_folder_and_evaluate_reads_it(tmp_path, capsys):
         (["evaluate", "/no/such/run"], "not a run folder"),
         (["reproduce", "nope"], "unknown experiment"),
         (["bench", "nope"], "unknown benchmark"),
+        (["train", "--resume", "/no/such/run"], "not a resumable run folder"),
+        (["sweep"], "at least one --grid"),
+        (["sweep", "--grid", "num_uavs=2,3"], "fixes array shapes"),
+        (["sweep", "--grid", "jamming_power_dbm=18,99"], "jamming_power_dbm=99"),
     ],
 )
 def test_cli_errors_are_one_line_and_exit_2(argv, message, capsys):
@@ -121,3 +125,15 @@ def test_twin_fidelity_reports_every_modelled_variable(rppo_history):
               "secure_throughput_real", "secure_throughput_twin", "secure_throughput_gap"):
         assert np.isfinite(fid[k]) and (k.startswith("secure_throughput_") or fid[k] >= 0), k
     assert fid["channel_relative_error"] < 1.0
+
+
+def test_convergence_metric_has_no_edge_bias():
+    x = [100 * (i + 1) for i in range(8)]
+    plateau = {"interactions": x, "secure_throughput": [0, 1, 2, 3, 4, 4, 4, 4]}
+    s = slam.summary(plateau)
+    assert s["final_secure_throughput"] == pytest.approx(4.0)
+    assert s["interactions_to_95pct"] == 700  # trailing means 0, .5, 1, 2, 3, 3.67, 4, 4
+    rising = {"interactions": x[:5], "secure_throughput": [0, 1, 2, 3, 4]}
+    assert slam.summary(rising)["interactions_to_95pct"] == 500  # defined even if still rising
+    assert np.isnan(slam.interactions_to_reach(rising, 10.0))
+    assert slam.interactions_to_reach(plateau, 2.0) == 400
