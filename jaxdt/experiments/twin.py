@@ -44,7 +44,7 @@ def dnn_curve(buf, sizes, area_size: float, grid: int, real_params, quick: bool)
 
 
 def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
-    seeds = seeds or (1 if quick else 3)
+    seeds = seeds or (1 if quick else 5)
     folder = common.experiment_dir(out, name, quick)
     base = base_config(quick)
     curves = {}
