@@ -7,10 +7,9 @@
   batch size divides) and ``num_steps`` 50, for each ``num_envs``; steps/s is
   ``total_timesteps / wall time`` of the *second* call (compile excluded), best of ``--repeats``.
 - Host devices: the process sees 2 XLA CPU devices
-  (``--xla_force_host_platform_device_count=2``), but ``make_train`` has no data parallelism
-  over devices yet, so the main numbers run on one device. As a simple 2-device point, two
-  independent learners (two seeds, ``num_envs / 2`` each, the same total batch) are vmapped
-  with the seed axis sharded over both devices (``seeds2_sharded``).
+  (``--xla_force_host_platform_device_count=2``); ``jax_1device`` runs on one, ``sharded_2devices``
+  is the same learner (same global batch) with ``make_train(mesh=...)`` sharding its envs and
+  minibatches over both (gradients all-reduced by XLA).
 - Stable-Baselines3 PPO on ``jaxdt.wrappers.GymnasiumEnv(flatten=True)`` (one env, MlpPolicy,
   n_steps 50) if ``import stable_baselines3`` works; otherwise ``"sb3": null`` with the reason.
   SB3 needs torch (a multi-GB install), so it is not a dependency.
@@ -33,7 +32,6 @@ from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jaxdt  # noqa: E402
@@ -80,29 +78,20 @@ def time_jax(env, env_params, num_envs, num_steps, num_updates, repeats) -> dict
     }
 
 
-def time_two_seeds_sharded(env, env_params, num_envs, num_steps, num_updates, repeats):
-    """Two learners of num_envs/2 envs each, seed axis sharded over 2 host devices."""
+def time_sharded(env, env_params, num_envs, num_steps, num_updates, repeats):
+    """The same learner (same global batch) with its envs and minibatches sharded over 2 host
+    devices: ``make_train(mesh=...)``, gradients all-reduced by XLA."""
+    from jaxdt import parallel
+
     devices = jax.devices()
     if len(devices) < 2 or num_envs % 2:
         return None
-    cfg = ppo_config(num_envs // 2, num_steps, num_updates)
-    mesh = Mesh(np.array(devices[:2]), ("seed",))
-    keys = jax.device_put(
-        jax.random.split(jax.random.PRNGKey(0), 2), NamedSharding(mesh, PartitionSpec("seed"))
-    )
-    train = jax.jit(jax.vmap(make_train(cfg, env, env_params)))
-    try:
-        first, best = best_time(train, (keys,), repeats)
-    except Exception as e:  # noqa: BLE001 - report, do not abort the benchmark
-        return {"num_envs": num_envs, "error": f"{type(e).__name__}: {e}"[:300]}
-    steps = 2 * cfg.num_updates * cfg.batch_size
-    return {
-        "num_envs": num_envs,
-        "env_steps": steps,
-        "compile_and_first_s": first,
-        "run_s": best,
-        "steps_per_s": steps / best,
-    }
+    cfg = ppo_config(num_envs, num_steps, num_updates)
+    train = jax.jit(make_train(cfg, env, env_params, mesh=parallel.make_mesh(devices[:2])))
+    first, best = best_time(train, (jax.random.PRNGKey(0),), repeats)
+    steps = cfg.num_updates * cfg.batch_size
+    return {"num_envs": num_envs, "env_steps": steps, "compile_and_first_s": first, "run_s": best,
+            "steps_per_s": steps / best}  # fmt: skip
 
 
 def time_sb3(num_steps: int, total_timesteps: int) -> tuple[dict | None, str]:
@@ -152,10 +141,10 @@ def plot(result: dict, path: Path) -> None:
     rows = result["jax_1device"]
     ax.plot([r["num_envs"] for r in rows], [r["steps_per_s"] for r in rows], "o-",
             label="jaxdt PPO, 1 device")  # fmt: skip
-    two = [r for r in result["seeds2_sharded"] if r and "steps_per_s" in r]
+    two = [r for r in result["sharded_2devices"] if r]
     if two:
         ax.plot([r["num_envs"] for r in two], [r["steps_per_s"] for r in two], "s--",
-                label="2 seeds x num_envs/2, sharded over 2 host devices")  # fmt: skip
+                label="envs sharded over 2 host devices")  # fmt: skip
     if result["sb3"]:
         ax.axhline(result["sb3"]["steps_per_s"], color="gray", ls=":", label="SB3 PPO, 1 env")
     ax.set_xscale("log", base=2)
@@ -192,9 +181,9 @@ def main(argv=None) -> dict:
               f"(run {row['run_s']:.2f} s, compile+first {row['compile_and_first_s']:.1f} s)",
               flush=True)  # fmt: skip
         rows.append(row)
-        r2 = time_two_seeds_sharded(env, env_params, n, args.num_steps, num_updates, repeats)
-        if r2 and "steps_per_s" in r2:
-            print(f"[2 devices, 2 seeds] num_envs {n:5d}: {r2['steps_per_s']:10.0f} steps/s",
+        r2 = time_sharded(env, env_params, n, args.num_steps, num_updates, repeats)
+        if r2:
+            print(f"[2 devices, sharded] num_envs {n:5d}: {r2['steps_per_s']:10.0f} steps/s",
                   flush=True)  # fmt: skip
         two.append(r2)
 
@@ -216,10 +205,9 @@ def main(argv=None) -> dict:
         "timing": "steps_per_s = total env steps / wall time of a later call (compile "
         f"excluded), best of {repeats}; includes rollouts, GAE and all gradient steps",
         "jax_1device": rows,
-        "seeds2_sharded": two,
-        "devices_note": "make_train has no data parallelism over devices: jax_1device runs on "
-        "device 0 of 2 forced host devices; seeds2_sharded vmaps two independent learners "
-        "(num_envs/2 each) with the seed axis sharded over both devices",
+        "sharded_2devices": two,
+        "devices_note": "jax_1device: device 0 of 2 forced host devices; sharded_2devices: the "
+        "same learner with make_train(mesh=2 devices), envs and minibatches sharded",
         "sb3": sb3,
         "sb3_note": sb3_note,
         "machine": {
