@@ -76,17 +76,19 @@ def _metrics(run) -> dict:
 def test_two_processes_equal_one_and_resume(tmp_path):
     """2 processes (1 device each) == 1 process with the same global batch and seed; a resumed
     distributed run == the uninterrupted one."""
-    single = subprocess.run(_train_cmd(*sum([["--set", s] for s in TINY], []), "--out", str(tmp_path),
-                                       "--name", "single"),
-                            env=_env(), capture_output=True, text=True, timeout=400)  # fmt: skip
-    assert single.returncode == 0, single.stdout[-2000:] + single.stderr[-2000:]
-    (ref,) = _checksums(single.stdout)
-
+    # the 1-process reference runs alongside the first distributed launch (its peers spend much
+    # of their time waiting on each other)
+    single_log = open(tmp_path / "single.log", "w")
+    single = subprocess.Popen(_train_cmd(*sum([["--set", s] for s in TINY], []), "--out", str(tmp_path),
+                                         "--name", "single"),
+                              env=_env(), stdout=single_log, stderr=subprocess.STDOUT)  # fmt: skip
     # the same run on 2 processes, stopped after round 1 ...
     first = sum([["--set", s] for s in TINY], []) + ["--set", "rounds=1", "--out", str(tmp_path), "--name", "dist"]
     logs = tmp_path / "logs1"
     logs.mkdir()
     assert _wait(_launch(2, _port(), first, logs), 400) == [0, 0], (logs / "p0.log").read_text()[-3000:]
+    assert _wait([single], 400) == [0], (tmp_path / "single.log").read_text()[-3000:]
+    (ref,) = _checksums((tmp_path / "single.log").read_text())
     # ... then resumed on 2 processes for round 2
     logs = tmp_path / "logs2"
     logs.mkdir()
@@ -108,10 +110,13 @@ def test_killed_peer_fails_fast(tmp_path):
     procs = _launch(2, _port(), args, tmp_path)
     log0 = tmp_path / "p0.log"
     deadline = time.monotonic() + 300
-    while "round 1/50" not in log0.read_text():
+    # both processes have joined and process 0 has started the run (it prints this line after
+    # jax.distributed.initialize returned, i.e. once every peer connected)
+    while "jaxdt train:" not in log0.read_text():
         assert procs[0].poll() is None, log0.read_text()[-3000:]
-        assert time.monotonic() < deadline, "the run never reached round 1"
+        assert time.monotonic() < deadline, "the run never started"
         time.sleep(0.5)
+    time.sleep(5.0)  # into the first round's compiles and collectives
     os.kill(procs[1].pid, signal.SIGKILL)
     t_kill = time.monotonic()
     try:
@@ -121,3 +126,5 @@ def test_killed_peer_fails_fast(tmp_path):
         pytest.fail("process 0 still running 120 s after its peer was killed")
     assert code != 0
     assert time.monotonic() - t_kill < 120
+    text = log0.read_text()
+    assert "fatal" in text.lower() or "error" in text.lower(), text[-2000:]
