@@ -43,27 +43,26 @@ def test_padded_gus_change_nothing():
 
 
 def test_sweep_one_compile_matches_single_runs():
+    """The grid x seeds in one program, its runs sharded over 2 devices, == each run trained alone."""
     cfg = sweep.SweepConfig(grid={"num_gus": [4, 6], "jamming_power_dbm": [18.0, 30.0]}, seeds=2,
                             total_timesteps=2 * 8 * 20, scenario={"episode_length": 20},
                             ppo={"num_envs": 8, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]})  # fmt: skip
-    res = sweep.run(cfg, log=False)
+    res = sweep.run(cfg, mesh=parallel.make_mesh(jax.devices()[:2]), log=False)  # 8 runs, 4 per device
     assert [p["num_gus"] for p in res["points"]] == [4, 4, 6, 6]
     for m in sweep.METRICS:
         assert np.all(np.isfinite(res[m]["mean"])) and len(res[m]["per_seed"]) == 4
-    # run 3 (num_gus 6, 30 dBm), seed 1, alone: the same numbers as inside the vmapped sweep
+    # different scenarios really differ (the params reached their runs)
+    assert len({round(x, 6) for x in np.ravel(res["secure_throughput"]["per_seed"])}) > 4
     from jaxdt.rl import ppo
 
     env, params, _ = sweep.build(cfg)
-    one = jax.tree.map(lambda x: x[3], params)
-    key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1)
-    alone = jax.jit(ppo.make_train(cfg.ppo_config(), env, env.default_params))(key, one)
     tail = max(1, round(cfg.final_fraction * cfg.ppo_config().num_updates))
-    expect = float(np.asarray(alone["metrics"]["secure_throughput"])[-tail:].mean())
-    assert res["secure_throughput"]["per_seed"][3][1] == pytest.approx(expect, rel=1e-4, abs=1e-5)
-    # and sharded over 2 devices (4 scenarios x 2 seeds = 8 runs, 4 per device): the same results
-    sharded = sweep.run(cfg, mesh=parallel.make_mesh(jax.devices()[:2]), log=False)
-    np.testing.assert_allclose(sharded["secure_throughput"]["per_seed"], res["secure_throughput"]["per_seed"],
-                               rtol=1e-4, atol=1e-5)  # fmt: skip
+    alone_fn = jax.jit(ppo.make_train(cfg.ppo_config(), env, env.default_params))
+    for scenario, seed in ((3, 1), (0, 0)):  # (num_gus 6, 30 dBm, seed 1) sat on device 1
+        one = jax.tree.map(lambda x, s=scenario: x[s], params)
+        alone = alone_fn(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), seed), one)
+        expect = float(np.asarray(alone["metrics"]["secure_throughput"])[-tail:].mean())
+        assert res["secure_throughput"]["per_seed"][scenario][seed] == pytest.approx(expect, rel=1e-4, abs=1e-5)
 
 
 def test_sweep_config_errors():
