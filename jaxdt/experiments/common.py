@@ -41,6 +41,19 @@ def mean_ci(values, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return mean, half
 
 
+# repr(SlamConfig) -> history: experiments run in one process (`jaxdt reproduce all`) share the
+# DT-SLAM runs they have in common (convergence and twin train the same DT-PPO/DT-RPPO seeds).
+_SLAM_RUNS: dict = {}
+
+
+def slam_run(cfg: slam.SlamConfig) -> dict:
+    """``slam.run(cfg)``, memoised within the process; returns a shallow copy (callers pop keys)."""
+    key = repr(cfg)
+    if key not in _SLAM_RUNS:
+        _SLAM_RUNS[key] = slam.run(cfg)
+    return dict(_SLAM_RUNS[key])
+
+
 def seed_configs(cfg: slam.SlamConfig, seeds: int) -> list[slam.SlamConfig]:
     return [dataclasses.replace(cfg, seed=cfg.seed + s) for s in range(seeds)]
 

@@ -31,7 +31,7 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     results = {}
     for method in slam.METHODS:
         cfg = dataclasses.replace(base, method=method)
-        hist = [slam.run(c) for c in common.seed_configs(cfg, seeds)]
+        hist = [common.slam_run(c) for c in common.seed_configs(cfg, seeds)]
         for h in hist:
             for k in ("policy", "buffer", "twin"):
                 h.pop(k, None)

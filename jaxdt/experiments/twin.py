@@ -52,7 +52,7 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     fidelity = {}
     for label, method in (("GPR", "dt-ppo"), ("GPR w. Robust", "dt-rppo")):
         cfgs = common.seed_configs(dataclasses.replace(base, method=method), seeds)
-        hs = [slam.run(c) for c in cfgs]
+        hs = [common.slam_run(c) for c in cfgs]
         fid = [slam.twin_fidelity(h, c, slots=40 if quick else 200) for h, c in zip(hs, cfgs)]
         fidelity[label] = {k: {"mean": float(common.mean_ci([f[k] for f in fid])[0]),
                                "ci95": float(common.mean_ci([f[k] for f in fid])[1])} for k in fid[0]}  # fmt: skip
