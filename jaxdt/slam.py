@@ -18,7 +18,9 @@ and rates); every env step then costs Z real interactions.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import pathlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,7 +32,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import jaxdt
-from jaxdt import parallel
+from jaxdt import parallel, runs
 from jaxdt.envs.twin import TwinModel, TwinUAV
 from jaxdt.rl import checkpoint as ckpt
 from jaxdt.rl import ppo
@@ -325,8 +327,6 @@ def run(
 
 
 def has_checkpoint(folder) -> bool:
-    import pathlib
-
     return (pathlib.Path(folder) / "progress.json").is_file()
 
 
@@ -334,9 +334,6 @@ def save_checkpoint(folder, loop: dict, meta: dict, cfg: SlamConfig) -> None:
     """Arrays (policy, env state, buffer, counts, key, slot) with orbax; round, history and the
     GP warm start (float64, exact in JSON) in progress.json -- written last, so a checkpoint that
     has a progress.json is complete."""
-    import json
-    import pathlib
-
     folder = pathlib.Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     ckpt.save(folder / "arrays", loop)
@@ -352,9 +349,6 @@ def save_checkpoint(folder, loop: dict, meta: dict, cfg: SlamConfig) -> None:
 
 def load_checkpoint(folder, like: dict, cfg: SlamConfig) -> tuple[dict, dict]:
     """-> (arrays in the structure of ``like``, meta with gp_warm as fit's warm start)."""
-    import json
-    import pathlib
-
     folder = pathlib.Path(folder)
     meta = json.loads((folder / "progress.json").read_text())
     if _comparable(meta["config"]) != _comparable(cfg):
@@ -370,10 +364,6 @@ def load_checkpoint(folder, like: dict, cfg: SlamConfig) -> tuple[dict, dict]:
 
 def _comparable(cfg) -> str:
     """A config as canonical JSON without the fields a resume may change."""
-    import json
-
-    from jaxdt import runs
-
     d = cfg if isinstance(cfg, dict) else runs.to_jsonable(cfg)
     return json.dumps({k: v for k, v in d.items() if k not in ("rounds", "log")}, sort_keys=True)
 

@@ -20,6 +20,22 @@ def band(ax, x, mean, half, label, color=None):
     ax.fill_between(x, mean - half, mean + half, alpha=0.2, color=color)
 
 
+def lines_figure(values, lines: dict, metrics, xlabel: str, path: pathlib.Path, titles: dict | None = None):
+    """One panel per metric: each line {metric: {"mean": [V], "ci95": [V]}} vs ``values`` with
+    95% CI error bars. -> path."""
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
+    for ax, m in zip(axes[0], metrics):
+        for label, line in lines.items():
+            ax.errorbar(values, line[m]["mean"], yerr=line[m]["ci95"], marker="o", capsize=3, label=label,
+                        color=COLORS.get(label))  # fmt: skip
+        ax.set(xlabel=xlabel, ylabel=f"{m.replace('_', ' ')} (Mbit/slot)", title=(titles or {}).get(m, ""))
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def training_curves(history: dict, path: pathlib.Path) -> pathlib.Path:
     """One run: real secure throughput vs interactions (+ twin channel error when present)."""
     has_err = bool(history.get("channel_error_db"))

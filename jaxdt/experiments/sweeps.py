@@ -18,7 +18,7 @@ import dataclasses
 import jax
 
 import jaxdt
-from jaxdt import slam
+from jaxdt import parallel, slam, sweep
 from jaxdt.experiments import common, plots
 from jaxdt.experiments.convergence import base_config
 
@@ -33,10 +33,6 @@ def final_deployment(cfg: slam.SlamConfig, slots: int) -> dict:
 
 
 def jamming_power(name: str, out, quick: bool, seeds: int):
-    import jax
-
-    from jaxdt import parallel, sweep
-
     values = [18.0, 30.0] if quick else [18.0, 21.0, 24.0, 27.0, 30.0]
     schemes = ["fixed_jamming", "mode_switching", "no_jamming"]
     cfg = sweep.SweepConfig(
@@ -56,17 +52,9 @@ def jamming_power(name: str, out, quick: bool, seeds: int):
     result = {"values": values, "field": "jamming_power_dbm", "seeds": seeds, "lines": lines,
               "trained_by": "PPO in the real env, one compiled sweep (jaxdt.sweep)", "sweep": res,
               "config": cfg}  # fmt: skip
-    fig, axes = plots.plt.subplots(1, 3, figsize=(16, 4))
-    for ax, m in zip(axes, metrics):
-        for label, line in lines.items():
-            ax.errorbar(values, line[m]["mean"], yerr=line[m]["ci95"], marker="o", capsize=3, label=label,
-                        color=plots.COLORS.get(label))  # fmt: skip
-        ax.set(xlabel="jamming power (dBm)", ylabel=f"{m.replace('_', ' ')} (Mbit/slot)",
-               title=f"{'BS throughput' if m == 'throughput' else m.replace('_', ' ')} (n={seeds})")  # fmt: skip
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(folder / f"{name}.png", dpi=120)
-    plots.plt.close(fig)
+    titles = {"throughput": f"BS throughput (n={seeds})"}
+    plots.lines_figure(values, lines, metrics, "jamming power (dBm)", folder / f"{name}.png",
+                       {m: titles.get(m, f"{m.replace('_', ' ')} (n={seeds})") for m in metrics})  # fmt: skip
     common.save(folder, name, result)
     return folder
 
@@ -88,20 +76,8 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
         for v in values:
             c = dataclasses.replace(cfg, scenario={**cfg.scenario, field: v})
             per_value.append([final_deployment(s, slots) for s in common.seed_configs(c, seeds)])
-        result["lines"][label] = {
-            m: {"mean": common.mean_ci([[r[m] for r in rs] for rs in per_value], axis=1)[0],
-                "ci95": common.mean_ci([[r[m] for r in rs] for rs in per_value], axis=1)[1]}
-            for m in metrics
-        }  # fmt: skip
-    fig, axes = plots.plt.subplots(1, len(metrics), figsize=(6 * len(metrics), 4), squeeze=False)
-    for ax, m in zip(axes[0], metrics):
-        for label, line in result["lines"].items():
-            ax.errorbar(values, line[m]["mean"], yerr=line[m]["ci95"], marker="o", capsize=3, label=label,
-                        color=plots.COLORS.get(label))  # fmt: skip
-        ax.set(xlabel=xlabel, ylabel=f"{m.replace('_', ' ')} (Mbit/slot)")
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(folder / f"{name}.png", dpi=120)
-    plots.plt.close(fig)
+        stats = {m: common.mean_ci([[r[m] for r in rs] for rs in per_value], axis=1) for m in metrics}
+        result["lines"][label] = {m: {"mean": mean, "ci95": half} for m, (mean, half) in stats.items()}
+    plots.lines_figure(values, result["lines"], metrics, xlabel, folder / f"{name}.png")
     common.save(folder, name, result)
     return folder
