@@ -127,6 +127,7 @@ class ScenarioConfig:
             randomize_world=jnp.asarray(self.randomize_world),
             world_seed=jnp.asarray(self.world_seed, jnp.uint32),
             gu_mask=jnp.ones((self.num_gus,), jnp.float32),
+            uav_mask=jnp.ones((self.num_uavs,), jnp.float32),
             follower_params=None,
         )
 
@@ -188,6 +189,9 @@ class EnvParams:
     # [Q] 1 = GU exists, 0 = padding: a batch of scenarios with different numbers of GUs shares
     # one shape (the largest); padded GUs generate nothing, send nothing, are observed as zeros.
     gu_mask: jnp.ndarray
+    # [Z] 1 = LE-UAV exists, 0 = padding: a padded UAV never moves, collects, relays, receives
+    # or jams, is nobody's next hop, is observed as zeros and counts in no penalty.
+    uav_mask: jnp.ndarray
     follower_params: Any = None  # parameters of a learned follower policy
     world: Any = None  # the fixed hidden world (a jaxdt.envs.world.World), set by the env
     twin: Any = None  # the digital twin's models (jaxdt.envs.twin.TwinModel), twin env only

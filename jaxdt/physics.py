@@ -254,10 +254,13 @@ def secure_throughput(u: jax.Array, eavesdropped: jax.Array, lam: jax.Array) -> 
 # --- penalties and reward: (18) ------------------------------------------------------------------
 
 
-def collision_penalty(pos: jax.Array, d_min: jax.Array) -> jax.Array:
-    """r_f: number of LE-UAV pairs {z, z'} closer than d_min (unordered pairs) [I-7]. pos [Z, 2]."""
+def collision_penalty(pos: jax.Array, d_min: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+    """r_f: number of LE-UAV pairs {z, z'} closer than d_min (unordered pairs) [I-7]. pos [Z, 2];
+    mask [Z] (1 = exists): pairs with a padded UAV never count [I-18]."""
     d = pos[:, None, :] - pos[None, :, :]
     close = jnp.sum(d * d, axis=-1) < d_min * d_min
+    if mask is not None:
+        close = close & (mask[:, None] > 0) & (mask[None, :] > 0)
     upper = jnp.triu(jnp.ones(close.shape, bool), k=1)
     return jnp.sum(close & upper).astype(jnp.float32)
 
@@ -278,12 +281,13 @@ def follower_reward(eavesdropped: jax.Array, penalty_e: jax.Array, mu_e) -> jax.
     return eavesdropped - mu_e * penalty_e
 
 
-def follower_penalty(ea_pos, uav_pos, speeding, d_min, mu1, mu2) -> jax.Array:
+def follower_penalty(ea_pos, uav_pos, speeding, d_min, mu1, mu2, mask=None) -> jax.Array:
     """p_e(t) (20): mu1 * #LE-UAVs within d_min of the EA-UAV + mu2 * [EA step > t_f v_m].
 
     ``speeding`` [] 0/1 is judged on the *requested* step (as r_v), never on float32 position
     differences, whose rounding at km coordinates exceeds any sensible tolerance.
     """
     d = uav_pos - ea_pos[None, :]
-    close = jnp.sum(jnp.sum(d * d, axis=-1) < d_min * d_min)
+    near = jnp.sum(d * d, axis=-1) < d_min * d_min  # [Z]
+    close = jnp.sum(near if mask is None else near & (mask > 0))  # mask [Z]: padded UAVs never count
     return mu1 * close + mu2 * speeding

@@ -7,11 +7,13 @@
 
 Every scenario's numbers are data in ``EnvParams``, so the grid x seeds becomes one leading batch
 axis of ``jax.vmap(train)`` -- a single compile -- and that axis is sharded over the devices of
-a ``jaxdt.parallel`` mesh (runs are independent: no collectives at all). The number of GUs fixes
-array shapes; a sweep over ``num_gus`` pads every scenario to the largest value with
-``EnvParams.gu_mask`` (padded GUs generate nothing, send nothing, are observed as zeros and so
-appear nowhere in rewards; tested against unpadded envs). Other shape-fixing fields
-(``num_uavs``, the follower kind, ...) cannot be swept in one compile: run one sweep per value.
+a ``jaxdt.parallel`` mesh (runs are independent: no collectives at all). The numbers of GUs and
+LE-UAVs fix array shapes; a sweep over ``num_gus`` or ``num_uavs`` pads every scenario to the
+largest value with ``EnvParams.gu_mask`` / ``uav_mask``: padded GUs generate nothing and send
+nothing; padded UAVs never move, collect, relay, receive or jam and count in no penalty; both are
+observed as zeros, so they appear nowhere in rewards (tested against unpadded envs), and the
+policy's categorical heads are masked so it never chooses them (``actions.action_mask``). Other
+shape-fixing fields (the follower kind, ...) cannot be swept in one compile: run one sweep per value.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from jaxdt.envs.secure_uav import STATIC_FIELDS, SecureUAV
 from jaxdt.rl import ppo
 
 METRICS = ("secure_throughput", "throughput", "eavesdropped")
-PADDED = ("num_gus",)  # shape-fixing fields a sweep handles by padding with masks
+PADDED = ("num_gus", "num_uavs")  # shape-fixing fields a sweep handles by padding with masks
 
 
 @dataclass(frozen=True)
@@ -92,25 +94,32 @@ class SweepConfig:
 
 
 def padded_params(env: SecureUAV, scenario: jaxdt.ScenarioConfig):
-    """Params of ``scenario`` in ``env``'s (larger or equal) GU capacity: the first
-    ``scenario.num_gus`` GUs are real (the same world as an unpadded env of that size: the
-    world's draws are prefix-consistent), the rest masked out."""
-    capacity = env.cfg.num_gus
-    if scenario.num_gus > capacity:
-        raise ValueError(f"num_gus={scenario.num_gus} exceeds the sweep's capacity {capacity}")
-    params = env.make_params(scenario.replace(num_gus=capacity))
-    return params.replace(gu_mask=(jnp.arange(capacity) < scenario.num_gus).astype(jnp.float32))
+    """Params of ``scenario`` in ``env``'s (larger or equal) GU and UAV capacity: the first
+    ``scenario.num_gus`` GUs and ``scenario.num_uavs`` UAVs are real (the same world and draws as
+    an unpadded env of that size: every draw is prefix-consistent), the rest masked out."""
+    for name in PADDED:
+        if getattr(scenario, name) > getattr(env.cfg, name):
+            raise ValueError(f"{name}={getattr(scenario, name)} exceeds the sweep's capacity {getattr(env.cfg, name)}")
+    params = env.make_params(scenario.replace(num_gus=env.cfg.num_gus, num_uavs=env.cfg.num_uavs))
+    mask = lambda n, cap: (jnp.arange(cap) < n).astype(jnp.float32)  # noqa: E731
+    return params.replace(gu_mask=mask(scenario.num_gus, env.cfg.num_gus),
+                          uav_mask=mask(scenario.num_uavs, env.cfg.num_uavs))  # fmt: skip
 
 
 def build(cfg: SweepConfig):
     """-> (env at the grid's capacity, stacked params [S, ...], scenario points [S])."""
     base = cfg.base()
     points = cfg.points()
-    capacity = max([base.replace(**p).num_gus for p in points])
-    env = SecureUAV(base.replace(num_gus=capacity))
+    capacity = {name: max(getattr(base.replace(**p), name) for p in points) for name in PADDED}
+    env = SecureUAV(base.replace(**capacity))
     stacked = [padded_params(env, base.replace(**p)) for p in points]
     params = jax.tree.map(lambda *xs: jnp.stack(xs), *stacked)
     return env, params, points
+
+
+def make_train(cfg: SweepConfig, env: SecureUAV):
+    """``train(key, params)`` of one run of the sweep (padding masked out of the policy)."""
+    return ppo.make_train(cfg.ppo_config(), env, env.default_params, action_mask_fn=env.action_mask)
 
 
 def run(cfg: SweepConfig, mesh=None, log: bool = True) -> dict[str, Any]:
@@ -130,7 +139,7 @@ def run(cfg: SweepConfig, mesh=None, log: bool = True) -> dict[str, Any]:
     batch_params = jax.tree.map(lambda x: x[scen_idx], params)
     if mesh is not None:
         keys, batch_params = jax.device_put((keys, batch_params), parallel.batch_sharding(mesh))
-    train = jax.jit(jax.vmap(ppo.make_train(pcfg, env, env.default_params), in_axes=(0, 0)))
+    train = jax.jit(jax.vmap(make_train(cfg, env), in_axes=(0, 0)))
     if log:
         where = "1 device" if mesh is None else f"{mesh.size} devices"
         print(f"[sweep] {s} scenarios x {n} seeds = {runs} runs of {pcfg.num_updates * pcfg.batch_size} "
@@ -162,4 +171,4 @@ def run(cfg: SweepConfig, mesh=None, log: bool = True) -> dict[str, Any]:
     return result
 
 
-__all__ = ["SweepConfig", "build", "padded_params", "run"]
+__all__ = ["SweepConfig", "build", "make_train", "padded_params", "run"]

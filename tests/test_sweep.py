@@ -1,4 +1,4 @@
-"""Scenario sweeps in one compile, and GU padding: masked GUs must change nothing."""
+"""Scenario sweeps in one compile, and GU/UAV padding: masked GUs and UAVs must change nothing."""
 
 from __future__ import annotations
 
@@ -42,6 +42,90 @@ def test_padded_gus_change_nothing():
     assert float(np.sum(small_out[0]["generated"])) > 0  # the comparison is not of empty networks
 
 
+KEEP = ("secure_throughput", "throughput", "eavesdropped", "generated", "collected", "delivered", "dropped",
+        "queued", "buffered", "penalty_collision", "penalty_speed", "ea_reward")  # fmt: skip
+
+
+@pytest.mark.parametrize("follower", ["best_response", "follow_nearest"])
+def test_padded_uavs_and_gus_change_nothing(follower):
+    """3 LE-UAVs / 8 GUs with 1 UAV and 3 GUs masked == the scenario built with 2 UAVs / 5 GUs,
+    slot by slot, whatever the padded entries of the action say."""
+    small = jaxdt.ScenarioConfig(num_gus=5, num_uavs=2, episode_length=50, follower=follower, d_min=200.0)
+    env_s = SecureUAV(small)
+    params_s = env_s.default_params
+    env_p = SecureUAV(small.replace(num_gus=8, num_uavs=3))
+    params_p = sweep.padded_params(env_p, small)
+    space_s, space_p = env_s.action_space(params_s), env_p.action_space(params_p)
+
+    def rollout(env, params, padded):
+        def body(state, key):
+            k_a, k_p, k_s = jax.random.split(key, 3)
+            a = space_s.sample(k_a)  # an action of the small env; padding gets arbitrary values
+            if padded:
+                noise = space_p.sample(k_p)
+                a = {"move": jnp.concatenate([a["move"], noise["move"][2:]]),
+                     "mode": jnp.concatenate([a["mode"], noise["mode"][2:]]),
+                     "next_hop": jnp.concatenate([a["next_hop"], noise["next_hop"][2:]]),
+                     "assoc": jnp.concatenate([a["assoc"], noise["assoc"][5:]])}  # fmt: skip
+            # the UAVs fly towards each other so that collision penalties happen
+            a = {**a, "move": jnp.where(jnp.arange(a["move"].shape[0])[:, None] == 0, 0.3, a["move"])}
+            obs, state, r, _, _, info = env.step(k_s, state, a, params)
+            return state, ({k: info[k] for k in KEEP}, r, state.uav_pos[:2], state.ea_pos, state.queue[:5],
+                           state.buffer[:2], state.rate_gu_e[:5], state.rate_uu_e[:2], obs)  # fmt: skip
+
+        _, state = env.reset(jax.random.PRNGKey(4), params)
+        if padded:  # park the padded UAV on the EA-UAV: the follower must not notice it
+            state = state.replace(uav_pos=state.uav_pos.at[2].set(state.ea_pos + 1.0))
+        return jax.jit(lambda s: jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(5), 40)))(state)
+
+    final_s, small_out = rollout(env_s, params_s, False)
+    final_p, padded_out = rollout(env_p, params_p, True)
+    for a, b in zip(jax.tree.leaves(small_out[:-1]), jax.tree.leaves(padded_out[:-1])):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-5, atol=1e-5)
+    # padded UAVs stay where they took off, never hold data or leak; padded GUs stay empty
+    _, start = env_p.reset(jax.random.PRNGKey(4), params_p)
+    np.testing.assert_array_equal(np.asarray(final_p.uav_pos[2]), np.asarray(start.ea_pos + 1.0))
+    assert float(final_p.buffer[2]) == 0.0 and float(jnp.max(final_p.queue[5:])) == 0.0
+    # the observation carries the same information: the small one's nonzero entries, rest zeros
+    obs_s, obs_p = np.asarray(small_out[-1]), np.asarray(padded_out[-1])
+    assert np.count_nonzero(obs_p, axis=1).tolist() == np.count_nonzero(obs_s, axis=1).tolist()
+    np.testing.assert_allclose(np.sort(obs_p, axis=1)[:, -obs_s.shape[1]:], np.sort(obs_s, axis=1), rtol=2e-5, atol=1e-6)
+    info = small_out[0]
+    assert float(np.sum(info["delivered"])) > 0 and float(np.sum(info["eavesdropped"])) > 0  # a live network
+    if follower == "best_response":
+        assert float(np.sum(info["penalty_collision"])) > 0 or float(np.sum(info["penalty_speed"])) > 0
+
+
+def test_action_mask_rules_out_padding():
+    """Sampled under the mask, nobody picks a padded GU's or UAV's choices; unpadded: all allowed."""
+    from jaxdt.envs import actions
+    from jaxdt.rl import distributions
+
+    env = SecureUAV(jaxdt.ScenarioConfig(num_gus=6, num_uavs=3))
+    params = sweep.padded_params(env, env.cfg.replace(num_gus=4, num_uavs=2))
+    head = distributions.make_distribution_head(env.action_space(params))
+    logits = jax.random.normal(jax.random.PRNGKey(0), (500, head.param_size)) * 3.0
+    dist = head.distribution(logits, jnp.zeros((len(head.log_std_init),)), env.action_mask(None, params))
+    a = head.to_action(dist.sample(seed=jax.random.PRNGKey(1)))
+    assert int(jnp.max(a["assoc"][:, :4])) == 2 and int(jnp.max(a["assoc"][:, 4:])) == 0  # never UAV 2
+    assert int(jnp.max(a["mode"][:, 2])) == 0 and int(jnp.max(a["next_hop"][:, 2])) == 0
+    # UAV 0's others are (BS, UAV 1, UAV 2): hop 2 = UAV 2 is padding; UAV 1's are (BS, UAV 0, UAV 2)
+    assert int(jnp.max(a["next_hop"][:, :2])) == 1 and int(jnp.min(a["next_hop"][:, :2])) == 0
+    assert all(bool(jnp.all(m)) for m in actions.action_mask(env.default_params).values())
+
+
+def test_sweep_over_uav_count():
+    """num_uavs in one compile: runs finish, and a 1-UAV scenario never jams or relays via UAVs."""
+    cfg = sweep.SweepConfig(grid={"num_uavs": [1, 3]}, seeds=1, total_timesteps=8 * 20,
+                            scenario={"episode_length": 20, "num_gus": 6},
+                            ppo={"num_envs": 8, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]})  # fmt: skip
+    env, params, points = sweep.build(cfg)
+    assert env.cfg.num_uavs == 3 and [p["num_uavs"] for p in points] == [1, 3]
+    assert params.uav_mask.tolist() == [[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]]
+    res = sweep.run(cfg, log=False)
+    assert np.all(np.isfinite(res["secure_throughput"]["mean"]))
+
+
 def test_sweep_one_compile_matches_single_runs():
     """The grid x seeds in one program, its runs sharded over 2 devices, == each run trained alone."""
     cfg = sweep.SweepConfig(grid={"num_gus": [4, 6], "jamming_power_dbm": [18.0, 30.0]}, seeds=2,
@@ -53,11 +137,10 @@ def test_sweep_one_compile_matches_single_runs():
         assert np.all(np.isfinite(res[m]["mean"])) and len(res[m]["per_seed"]) == 4
     # different scenarios really differ (the params reached their runs)
     assert len({round(x, 6) for x in np.ravel(res["secure_throughput"]["per_seed"])}) > 4
-    from jaxdt.rl import ppo
 
     env, params, _ = sweep.build(cfg)
     tail = max(1, round(cfg.final_fraction * cfg.ppo_config().num_updates))
-    alone_fn = jax.jit(ppo.make_train(cfg.ppo_config(), env, env.default_params))
+    alone_fn = jax.jit(sweep.make_train(cfg, env))
     for scenario, seed in ((3, 1), (0, 0)):  # (num_gus 6, 30 dBm, seed 1) sat on device 1
         one = jax.tree.map(lambda x, s=scenario: x[s], params)
         alone = alone_fn(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), seed), one)
@@ -66,8 +149,8 @@ def test_sweep_one_compile_matches_single_runs():
 
 
 def test_sweep_config_errors():
-    with pytest.raises(ValueError, match="'num_uavs' fixes array shapes"):
-        sweep.SweepConfig(grid={"num_uavs": [2, 3]})
+    with pytest.raises(ValueError, match="'follower' fixes array shapes"):
+        sweep.SweepConfig(grid={"follower": ["static", "patrol"]})
     with pytest.raises(ValueError, match="not a ScenarioConfig field"):
         sweep.SweepConfig(grid={"jam_power": [1]})
     with pytest.raises(ValueError, match="jamming_power_dbm=99"):

@@ -70,12 +70,15 @@ def decode(action: dict, params: EnvParams) -> Decoded:
     - a jamming UAV collects nothing, forwards nothing and receives no relayed data (3);
     - each GU has at most one UAV (1), by the categorical encoding;
     - each UAV has at most one next hop (1); a next hop that is jamming is replaced by the BS,
-      which is always a valid receiver [I-11].
+      which is always a valid receiver [I-11];
+    - a padded UAV (``params.uav_mask`` 0) neither moves, jams, collects nor forwards, and a
+      next hop that is padding is replaced by the BS, as a jamming one [I-18].
     """
     move = jnp.clip(action["move"], -1.0, 1.0)
     z_count = move.shape[0]
-    jam = jamming_modes(action["mode"], params)
-    serving = 1.0 - jam
+    active = params.uav_mask
+    jam = jamming_modes(action["mode"], params) * active
+    serving = (1.0 - jam) * active
     # associations (1), (3)
     assoc = jnp.clip(action["assoc"], 0, z_count)
     x = (assoc[:, None] == jnp.arange(1, z_count + 1)[None, :]).astype(jnp.float32) * serving[None, :]
@@ -83,8 +86,28 @@ def decode(action: dict, params: EnvParams) -> Decoded:
     table = other_uav_table(z_count)
     hop = jnp.clip(action["next_hop"], 0, z_count - 1)
     target = jnp.take_along_axis(table, hop[:, None], axis=1)[:, 0]  # [Z] F-index
-    target_jams = jnp.where(target > 0, jam[jnp.maximum(target - 1, 0)], 0.0)
-    target = jnp.where(target_jams > 0, 0, target)
+    target_busy = jnp.where(target > 0, 1.0 - serving[jnp.maximum(target - 1, 0)], 0.0)  # jamming or padding
+    target = jnp.where(target_busy > 0, 0, target)
     phi = (target[:, None] == jnp.arange(z_count + 1)[None, :]).astype(jnp.float32) * serving[:, None]
-    step = move * (params.v_max * params.t_fly)
+    step = move * (params.v_max * params.t_fly) * active[:, None]
     return Decoded(step=step, jam=jam, x=x, phi=phi)
+
+
+def action_mask(params: EnvParams) -> dict:
+    """Masks of the categorical heads that rule out choices padding makes meaningless [I-18]:
+    a padded GU's association and a padded UAV's mode and next hop are fixed to 0, and nobody
+    associates with or forwards to a padded UAV. All True without padding.
+
+    -> {"mode": [Z, 2], "next_hop": [Z, Z], "assoc": [Q, Z + 1]} bool (``jaxdt.rl.distributions``).
+    """
+    uav = params.uav_mask > 0
+    gu = params.gu_mask > 0
+    z_count = uav.shape[0]
+    first = jnp.arange(z_count + 1) == 0  # [Z+1]: the "0" choice (idle / BS / no jamming)
+    mode = jnp.where(uav[:, None], True, first[None, :2])
+    # next_hop k of UAV z selects F-index table[z, k]; allowed if the BS or an existing UAV
+    table = other_uav_table(z_count)
+    exists = jnp.concatenate([jnp.ones((1,), bool), uav])  # [F]
+    next_hop = jnp.where(uav[:, None], exists[table], first[None, :z_count])
+    assoc = jnp.where(gu[:, None], exists[None, :], first[None, :])
+    return {"mode": mode, "next_hop": next_hop, "assoc": assoc}

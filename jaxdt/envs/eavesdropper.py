@@ -91,7 +91,8 @@ def best_response(
     def score(cands):
         e = expected_eavesdropping(cands, world, uav_pos, plan, dec, params)
         d = cands[:, None, :] - uav_pos[None, :, :]
-        unsafe = jnp.sum(jnp.sum(d * d, axis=-1) < params.d_min**2, axis=1)
+        near = (jnp.sum(d * d, axis=-1) < params.d_min**2) & (params.uav_mask[None, :] > 0)  # padded UAVs: never
+        unsafe = jnp.sum(near, axis=1)
         return e - 1e9 * unsafe
 
     coarse = clip_to_area(ea_pos + max_step * polar_offsets(cfg.ea_rings, cfg.ea_angles), params)
@@ -120,7 +121,7 @@ def follow_nearest(ea_pos, uav_pos, params: EnvParams) -> jax.Array:
     """Chase the nearest LE-UAV, stopping 2 d_m short of it."""
     d = uav_pos - ea_pos[None, :]
     dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
-    i = jnp.argmin(dist)
+    i = jnp.argmin(jnp.where(params.uav_mask > 0, dist, jnp.inf))  # padded UAVs are nobody to chase
     stand_off = 2.0 * params.d_min
     target = uav_pos[i] - d[i] * stand_off / jnp.maximum(dist[i], 1e-9)
     return limit_step(ea_pos, target, params)
@@ -137,8 +138,8 @@ def patrol(ea_pos, time, params: EnvParams) -> jax.Array:
 
 def follower_observation(uav_pos, ea_pos, rate_gu_e, rate_uu_e, time, params: EnvParams) -> jax.Array:
     """s^e(t): all UAVs' locations and the last eavesdropping rates R_e, S_e (Sec. IV-B). -> [2(Z+1)+Q+Z+1]."""
-    pos = jnp.concatenate([uav_pos.reshape(-1), ea_pos]) / params.area_size
-    rates = jnp.concatenate([rate_gu_e, rate_uu_e]) / params.rate_scale
+    pos = jnp.concatenate([(uav_pos * params.uav_mask[:, None]).reshape(-1), ea_pos]) / params.area_size
+    rates = jnp.concatenate([rate_gu_e, rate_uu_e]) / params.rate_scale  # padding: 0 (sends nothing)
     t = jnp.reshape(time / params.max_steps_in_episode, (1,)).astype(jnp.float32)
     return jnp.concatenate([pos, rates, t])
 

@@ -112,6 +112,12 @@ class SecureUAV(Environment):
     def action_space(self, params: EnvParams | None = None) -> spaces.Dict:
         return actions.action_space(self.cfg)
 
+    def action_mask(self, state: EnvState, params: EnvParams) -> dict:
+        """Masks of the categorical heads (``ppo.make_train(action_mask_fn=env.action_mask)``):
+        what GU/UAV padding makes meaningless is ruled out; all True without padding."""
+        del state
+        return actions.action_mask(params)
+
     def observation_space(self, params: EnvParams | None = None) -> spaces.Box:
         return spaces.Box(-jnp.inf, jnp.inf, (self.obs_size,))
 
@@ -148,7 +154,7 @@ class SecureUAV(Environment):
         k_f, k_e, k_a = jax.random.split(key, 3)
         q, z = self.cfg.num_gus, self.cfg.num_uavs
         return Exogenous(
-            fading_uav=rng.normal(k_f, (q, z, 2)),
+            fading_uav=uav_fading_normals(k_f, q, z),
             fading_ea=rng.normal(k_e, (q, 2)),
             arrivals=sample_arrivals(k_a, self.arrival_rate(state, params), params, max_arrivals(self.cfg)),
         )
@@ -215,10 +221,12 @@ class SecureUAV(Environment):
         ch, g2u_db, ch_mismatch = self.channels(state, uav_pos, ea_pos, exo, params)
         out = network.run_slot(state.queue, state.buffer, dec, ch, arrivals, params)
         # penalties and reward (18); the follower's reward (19)
-        r_f = physics.collision_penalty(uav_pos, params.d_min)
+        r_f = physics.collision_penalty(uav_pos, params.d_min, params.uav_mask)
         r_v = physics.speed_penalty(dec.step, max_step)
         reward = physics.leader_reward(out.secure_throughput, r_f, r_v, params.mu1, params.mu2)
-        p_e = physics.follower_penalty(ea_pos, uav_pos, ea_speeding, params.d_min, params.mu1, params.mu2)
+        p_e = physics.follower_penalty(
+            ea_pos, uav_pos, ea_speeding, params.d_min, params.mu1, params.mu2, params.uav_mask
+        )
         new_state = EnvState(
             time=state.time + 1,
             uav_pos=uav_pos,
@@ -287,11 +295,14 @@ class SecureUAV(Environment):
         p_uav = physics.dbm_to_watt(params.uav_power_dbm)
         noise = physics.dbm_to_watt(params.noise_dbm)
         bw = params.bandwidth_hz
+        uav = params.uav_mask
         r = physics.rate_mbps(p_gu * physics.db_to_linear(state.g2u_db), noise, bw) * params.gu_mask[:, None]
+        r = r * uav[None, :]
         u2f, _ = network.link_gains(state.uav_pos, state.ea_pos, params, bs_position(params))
         s = physics.rate_mbps(p_uav * u2f, noise, bw) * (1.0 - jnp.eye(*u2f.shape, k=1))  # no self-links
+        s = s * uav[:, None] * jnp.concatenate([jnp.ones((1,)), uav])[None, :]
         parts = [
-            state.uav_pos.reshape(-1) / params.area_size,
+            (state.uav_pos * uav[:, None]).reshape(-1) / params.area_size,
             state.ea_pos / params.area_size,
             state.buffer / params.uav_buffer_mbit,
             r.reshape(-1) / params.rate_scale,
@@ -302,6 +313,14 @@ class SecureUAV(Environment):
             rate = self.arrival_rate(state, params) * params.packet_mbit
             parts += [state.queue / params.uav_buffer_mbit, rate * params.gu_mask / params.rate_scale]
         return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
+
+
+def uav_fading_normals(key: jax.Array, num_gus: int, num_uavs: int) -> jax.Array:
+    """The Rician NLoS normals of every G2U link [Q, Z, 2], drawn per UAV (``fold_in`` of its
+    index) so that they are prefix-consistent in both Q and Z: an env padded to more GUs or UAVs
+    sees the same channels on its real links as the unpadded one [I-18]."""
+    per_uav = jax.vmap(lambda z: rng.normal(jax.random.fold_in(key, z), (num_gus, 2)))(jnp.arange(num_uavs))
+    return jnp.swapaxes(per_uav, 0, 1)
 
 
 def bs_position(params: EnvParams) -> jax.Array:
