@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 import pathlib
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -52,6 +55,38 @@ def slam_run(cfg: slam.SlamConfig) -> dict:
     if key not in _SLAM_RUNS:
         _SLAM_RUNS[key] = slam.run(cfg)
     return dict(_SLAM_RUNS[key])
+
+
+# the modules whose code decides a run's numbers; a cached result is reused only while they are unchanged
+_MODEL_CODE = ("config.py", "physics.py", "rng.py", "slam.py", "envs", "rl", "twin")
+
+
+def model_fingerprint() -> str:
+    """sha256 of the source files that decide a run's numbers (the model, twin and learners)."""
+    root = pathlib.Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for part in _MODEL_CODE:
+        for f in sorted((root / part).rglob("*.py")) if (root / part).is_dir() else [root / part]:
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict]) -> dict:
+    """``compute()``, stored as JSON under ``cache_dir`` keyed by ``repr(what)`` and the model code's
+    fingerprint: a long experiment that is stopped resumes where it was, and a changed model
+    never reuses stale numbers. ``cache_dir=None``: no cache."""
+    if cache_dir is None:
+        return compute()
+    key = hashlib.sha256(f"{model_fingerprint()}|{what!r}".encode()).hexdigest()[:24]
+    path = pathlib.Path(cache_dir) / f"{key}.json"
+    if path.is_file():
+        return json.loads(path.read_text())["result"]
+    result = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"what": repr(what), "result": result}))
+    tmp.replace(path)  # atomic: a killed run never leaves a half-written entry
+    return result
 
 
 def seed_configs(cfg: slam.SlamConfig, seeds: int) -> list[slam.SlamConfig]:

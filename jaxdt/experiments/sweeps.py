@@ -14,6 +14,7 @@ point reports the mean of the last 20% of training.
 from __future__ import annotations
 
 import dataclasses
+import pathlib
 
 import jax
 
@@ -23,7 +24,13 @@ from jaxdt.experiments import common, plots
 from jaxdt.experiments.convergence import base_config
 
 
-def final_deployment(cfg: slam.SlamConfig, slots: int) -> dict:
+def final_deployment(cfg: slam.SlamConfig, slots: int, cache_dir=None) -> dict:
+    """Train ``cfg`` by its method, deploy the final policy for ``slots`` real slots -> means.
+    Cached under ``cache_dir`` (see ``common.cached``)."""
+    return common.cached(cache_dir, ("final_deployment", cfg, slots), lambda: _final_deployment(cfg, slots))
+
+
+def _final_deployment(cfg: slam.SlamConfig, slots: int) -> dict:
     hist = slam.run(cfg)
     obs = "ideal" if cfg.method == "ideal-ppo" else "partial"
     env, params = jaxdt.make("SecureUAV-v0", observation=obs, **cfg.scenario)
@@ -75,7 +82,8 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
         per_value = []
         for v in values:
             c = dataclasses.replace(cfg, scenario={**cfg.scenario, field: v})
-            per_value.append([final_deployment(s, slots) for s in common.seed_configs(c, seeds)])
+            cache = pathlib.Path(out) / ".cache" / (name + ("-quick" if quick else ""))
+            per_value.append([final_deployment(s, slots, cache) for s in common.seed_configs(c, seeds)])
         stats = {m: common.mean_ci([[r[m] for r in rs] for rs in per_value], axis=1) for m in metrics}
         result["lines"][label] = {m: {"mean": mean, "ci95": half} for m, (mean, half) in stats.items()}
     plots.lines_figure(values, result["lines"], metrics, xlabel, folder / f"{name}.png")
