@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -61,6 +62,7 @@ def slam_run(cfg: slam.SlamConfig) -> dict:
 _MODEL_CODE = ("config.py", "physics.py", "rng.py", "slam.py", "envs", "rl", "twin")
 
 
+@functools.cache  # once per process, when the code it describes has just been imported
 def model_fingerprint() -> str:
     """sha256 of the source files that decide a run's numbers (the model, twin and learners)."""
     root = pathlib.Path(__file__).resolve().parents[1]
@@ -69,6 +71,9 @@ def model_fingerprint() -> str:
         for f in sorted((root / part).rglob("*.py")) if (root / part).is_dir() else [root / part]:
             h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
     return h.hexdigest()[:16]
+
+
+model_fingerprint()  # fixed at import, alongside the model code this process runs
 
 
 def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict]) -> dict:
