@@ -382,16 +382,21 @@ def channel_error_db(twin: TwinModel, real_params, key, num: int = 512) -> float
     return float(jnp.mean(jnp.abs(true_db - pred)))
 
 
-def run_ideal(cfg: SlamConfig, callback=None) -> dict:
-    """Ideal PPO: PPO in the real env with ideal observations; Z interactions per env step."""
-    env, params = jaxdt.make("SecureUAV-v0", observation="ideal", **cfg.scenario)
-    z = env.cfg.num_uavs
-    # by default the same real-interaction budget as the DT methods
+def ideal_ppo_config(cfg: SlamConfig) -> ppo.PPOConfig:
+    """Ideal PPO's learner: small batches (it trains on real slots), by default the same
+    real-interaction budget as the DT methods (``cfg.ideal_steps`` env steps otherwise)."""
     budget = cfg.ideal_steps or cfg.rounds * cfg.deploy_slots
     pcfg = cfg.ppo_config(budget, log_keys=("secure_throughput",))
     pcfg = dataclasses.replace(pcfg, num_envs=min(pcfg.num_envs, 4), num_steps=min(pcfg.num_steps, 25),
                                num_minibatches=2)  # fmt: skip
-    pcfg = dataclasses.replace(pcfg, total_timesteps=max(pcfg.batch_size, budget // pcfg.batch_size * pcfg.batch_size))
+    return dataclasses.replace(pcfg, total_timesteps=max(pcfg.batch_size, budget // pcfg.batch_size * pcfg.batch_size))
+
+
+def run_ideal(cfg: SlamConfig, callback=None) -> dict:
+    """Ideal PPO: PPO in the real env with ideal observations; Z interactions per env step."""
+    env, params = jaxdt.make("SecureUAV-v0", observation="ideal", **cfg.scenario)
+    z = env.cfg.num_uavs
+    pcfg = ideal_ppo_config(cfg)
     t0 = time.perf_counter()
     out = jax.jit(ppo.make_train(pcfg, env, params))(jax.random.PRNGKey(cfg.seed))
     st = np.asarray(out["metrics"]["secure_throughput"])
