@@ -51,6 +51,9 @@ class SweepConfig:
     ppo: dict = field(default_factory=dict)
     final_fraction: float = 0.2
     seed: int = 0
+    # > 0: after training, every run's final policy is also deployed for this many slots in its
+    # scenario (sampled actions, auto-reset), all runs in one vmapped program -> result["deployed"]
+    deploy_slots: int = 0
 
     def __post_init__(self):
         def check(name, ok, expected):
@@ -72,6 +75,7 @@ class SweepConfig:
         check("seeds", isinstance(self.seeds, int) and self.seeds >= 1, "an integer >= 1")
         check("total_timesteps", isinstance(self.total_timesteps, int) and self.total_timesteps >= 1, "an integer >= 1")
         check("final_fraction", 0.0 < self.final_fraction <= 1.0, "in (0, 1]")
+        check("deploy_slots", isinstance(self.deploy_slots, int) and self.deploy_slots >= 0, "an integer >= 0")
         check("ppo", isinstance(self.ppo, dict), "a dict of PPOConfig overrides")
         check("scenario", isinstance(self.scenario, dict), "a dict of ScenarioConfig overrides")
         for point in self.points():  # every scenario of the grid is validated now
@@ -122,6 +126,35 @@ def make_train(cfg: SweepConfig, env: SecureUAV):
     return ppo.make_train(cfg.ppo_config(), env, env.default_params, action_mask_fn=env.action_mask)
 
 
+def make_deploy(cfg: SweepConfig, env: SecureUAV):
+    """``deploy(key, actor_params, params) -> {metric: mean over cfg.deploy_slots slots}``: one
+    run's final policy acting (sampled, under the same action mask as in training) in its scenario."""
+    actor, _, head = ppo.make_actor_critic(cfg.ppo_config(), env, env.default_params)
+
+    def deploy(key, actor_params, params):
+        def slot(carry, k):
+            obs, state = carry
+            k_act, k_env = jax.random.split(k)
+            dist = actor.apply(actor_params, obs, env.action_mask(state, params))
+            action = head.to_action(dist.sample(seed=k_act))
+            obs, state, _, _, _, info = env.step(k_env, state, action, params)
+            return (obs, state), {m: info[m] for m in METRICS}
+
+        k_reset, k_run = jax.random.split(key)
+        traces = jax.lax.scan(slot, env.reset(k_reset, params), jax.random.split(k_run, cfg.deploy_slots))[1]
+        return jax.tree.map(jnp.mean, traces)
+
+    return deploy
+
+
+def _stats(values: np.ndarray) -> dict:
+    """values [S, seeds] -> mean and 95% CI over seeds per scenario, and the raw values."""
+    from jaxdt.experiments.common import mean_ci
+
+    mean, half = mean_ci(values, axis=1)
+    return {"mean": mean.tolist(), "ci95": half.tolist(), "per_seed": values.tolist()}
+
+
 def run(cfg: SweepConfig, mesh=None, log: bool = True) -> dict[str, Any]:
     """Train every (scenario, seed) of the grid in one compiled program. -> results dict.
 
@@ -153,15 +186,18 @@ def run(cfg: SweepConfig, mesh=None, log: bool = True) -> dict[str, Any]:
     tail = max(1, int(round(cfg.final_fraction * pcfg.num_updates)))
     result: dict[str, Any] = {"points": points, "grid": cfg.grid, "seeds": n, "compile_s": t1 - t0, "run_s": t2 - t1,
                               "env_steps": runs * pcfg.num_updates * pcfg.batch_size}  # fmt: skip
-    from jaxdt.experiments.common import mean_ci
-
     for m in METRICS + ("episode_return",):
         final = np.asarray(metrics[m])[:runs, -tail:].mean(axis=1).reshape(s, n)  # [S, seeds]
         if not np.all(np.isfinite(final)):
             raise FloatingPointError(f"sweep metric {m} is not finite for some runs: {final}")
-        mean, half = mean_ci(final, axis=1)
-        result[m] = {"mean": mean.tolist(), "ci95": half.tolist(), "per_seed": final.tolist()}
+        result[m] = _stats(final)
     result["curves"] = {m: np.asarray(metrics[m])[:runs].reshape(s, n, -1).mean(axis=1).tolist() for m in METRICS}
+    if cfg.deploy_slots:
+        keys_dep = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)  # not a key the training used
+        actors = out["train_state"].params["actor"]
+        deployed = parallel.to_host(jax.jit(jax.vmap(make_deploy(cfg, env)))(keys_dep, actors, batch_params))
+        result["deployed"] = {m: _stats(np.asarray(deployed[m])[:runs].reshape(s, n)) for m in METRICS}
+        result["deployed"]["slots"] = cfg.deploy_slots
     if log:
         for i, p in enumerate(points):
             print(f"[sweep] {p}: secure throughput {result['secure_throughput']['mean'][i]:.3f} "
@@ -171,4 +207,4 @@ def run(cfg: SweepConfig, mesh=None, log: bool = True) -> dict[str, Any]:
     return result
 
 
-__all__ = ["SweepConfig", "build", "make_train", "padded_params", "run"]
+__all__ = ["SweepConfig", "build", "make_deploy", "make_train", "padded_params", "run"]

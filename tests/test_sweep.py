@@ -115,8 +115,8 @@ def test_action_mask_rules_out_padding():
 
 
 def test_sweep_over_uav_count():
-    """num_uavs in one compile: runs finish, and a 1-UAV scenario never jams or relays via UAVs."""
-    cfg = sweep.SweepConfig(grid={"num_uavs": [1, 3]}, seeds=1, total_timesteps=8 * 20,
+    """num_uavs in one compile, and the final policies deployed in their (padded) scenarios."""
+    cfg = sweep.SweepConfig(grid={"num_uavs": [1, 3]}, seeds=1, total_timesteps=8 * 20, deploy_slots=30,
                             scenario={"episode_length": 20, "num_gus": 6},
                             ppo={"num_envs": 8, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]})  # fmt: skip
     env, params, points = sweep.build(cfg)
@@ -124,6 +124,10 @@ def test_sweep_over_uav_count():
     assert params.uav_mask.tolist() == [[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]]
     res = sweep.run(cfg, log=False)
     assert np.all(np.isfinite(res["secure_throughput"]["mean"]))
+    dep = res["deployed"]
+    assert dep["slots"] == 30 and np.shape(dep["secure_throughput"]["per_seed"]) == (2, 1)
+    u, e, st = (np.asarray(dep[m]["mean"]) for m in ("throughput", "eavesdropped", "secure_throughput"))
+    assert np.all(np.isfinite(st)) and np.all(e >= 0) and np.all(u >= st) and np.all(u > 0)
 
 
 def test_sweep_one_compile_matches_single_runs():

@@ -4,8 +4,10 @@
 * ``jamming-power``: BS and EA-UAV throughput vs jamming power (18-30 dBm), fixed-jamming vs
   mode-switching, with no-jamming as the reference.
 
-num-gus: each point trains the method (DT-SLAM or Ideal PPO), deploys the final policy in the
-real env and averages over seeds (mean, 95% CI). jamming-power compares jamming schemes, not
+num-gus: each point trains the method, deploys the final policy in the real env and averages
+over seeds (mean, 95% CI). Ideal PPO trains in the real env, so its GU counts x seeds are one
+compiled ``jaxdt.sweep`` (GUs padded to the largest count); DT-SLAM's rounds refit GPs on the
+host and run one (method, GU count, seed) at a time, each result cached on disk. jamming-power compares jamming schemes, not
 learning methods: its 3 schemes x 5 powers x seeds policies are trained by PPO directly in the
 real env, all in ONE compiled program (``jaxdt.sweep``, sharded over the devices), and each
 point reports the mean of the last 20% of training.
@@ -37,6 +39,22 @@ def _final_deployment(cfg: slam.SlamConfig, slots: int) -> dict:
     act = common.make_policy_fn(env, params, cfg.ppo_config(cfg.twin_timesteps))
     tr = common.deploy_traces(env, params, act, hist["policy"]["actor"], jax.random.PRNGKey(77 + cfg.seed), slots)
     return {k: float(tr[k].mean()) for k in ("secure_throughput", "throughput", "eavesdropped")}
+
+
+def ideal_sweep(cfg: slam.SlamConfig, field: str, values: list, seeds: int, slots: int):
+    """Ideal PPO (``slam.run_ideal``'s learner and budget) for every value x seed in ONE compiled
+    program (``jaxdt.sweep``; GU counts padded), each final policy deployed for ``slots`` real
+    slots. -> (deployed stats per metric, the sweep's result)."""
+    pc = slam.ideal_ppo_config(cfg)
+    skip = ("total_timesteps", "log_info_keys")
+    scfg = sweep.SweepConfig(
+        grid={field: values}, seeds=seeds, scenario={**cfg.scenario, "observation": "ideal"},
+        total_timesteps=pc.total_timesteps, seed=cfg.seed, deploy_slots=slots,
+        ppo={f.name: getattr(pc, f.name) for f in dataclasses.fields(pc) if f.name not in skip},
+    )  # fmt: skip
+    mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
+    res = sweep.run(scfg, mesh=mesh, log=cfg.log)
+    return res["deployed"], res
 
 
 def jamming_power(name: str, out, quick: bool, seeds: int):
@@ -79,6 +97,11 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     metrics = ("secure_throughput",)
     result = {"values": values, "field": field, "seeds": seeds, "lines": {}}
     for label, cfg in lines.items():
+        if label == "ideal-ppo":  # trains in the real env: every GU count x seed in one compiled sweep
+            deployed, res = ideal_sweep(cfg, field, values, seeds, slots)
+            result["lines"][label] = {m: {"mean": deployed[m]["mean"], "ci95": deployed[m]["ci95"]} for m in metrics}
+            result["ideal_sweep"] = {"compile_s": res["compile_s"], "run_s": res["run_s"], "deployed": deployed}
+            continue
         per_value = []
         for v in values:
             c = dataclasses.replace(cfg, scenario={**cfg.scenario, field: v})
