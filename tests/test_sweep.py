@@ -114,42 +114,38 @@ def test_action_mask_rules_out_padding():
     assert all(bool(jnp.all(m)) for m in actions.action_mask(env.default_params).values())
 
 
-def test_sweep_over_uav_count():
-    """num_uavs in one compile, and the final policies deployed in their (padded) scenarios."""
-    cfg = sweep.SweepConfig(grid={"num_uavs": [1, 3]}, seeds=1, total_timesteps=8 * 20, deploy_slots=30,
-                            scenario={"episode_length": 20, "num_gus": 6},
-                            ppo={"num_envs": 8, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]})  # fmt: skip
-    env, params, points = sweep.build(cfg)
-    assert env.cfg.num_uavs == 3 and [p["num_uavs"] for p in points] == [1, 3]
-    assert params.uav_mask.tolist() == [[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]]
-    res = sweep.run(cfg, log=False)
-    assert np.all(np.isfinite(res["secure_throughput"]["mean"]))
-    dep = res["deployed"]
-    assert dep["slots"] == 30 and np.shape(dep["secure_throughput"]["per_seed"]) == (2, 1)
-    u, e, st = (np.asarray(dep[m]["mean"]) for m in ("throughput", "eavesdropped", "secure_throughput"))
-    assert np.all(np.isfinite(st)) and np.all(e >= 0) and np.all(u >= st) and np.all(u > 0)
-
-
 def test_sweep_one_compile_matches_single_runs():
-    """The grid x seeds in one program, its runs sharded over 2 devices, == each run trained alone."""
-    cfg = sweep.SweepConfig(grid={"num_gus": [4, 6], "jamming_power_dbm": [18.0, 30.0]}, seeds=2,
+    """The grid (GU and UAV counts padded) x seeds in one program, its runs sharded over 2 devices,
+    == each run trained alone; the deployed final policies == each deployed alone."""
+    cfg = sweep.SweepConfig(grid={"num_gus": [4, 6], "num_uavs": [1, 3]}, seeds=2, deploy_slots=30,
                             total_timesteps=2 * 8 * 20, scenario={"episode_length": 20},
                             ppo={"num_envs": 8, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]})  # fmt: skip
     res = sweep.run(cfg, mesh=parallel.make_mesh(jax.devices()[:2]), log=False)  # 8 runs, 4 per device
-    assert [p["num_gus"] for p in res["points"]] == [4, 4, 6, 6]
+    assert [(p["num_gus"], p["num_uavs"]) for p in res["points"]] == [(4, 1), (4, 3), (6, 1), (6, 3)]
     for m in sweep.METRICS:
         assert np.all(np.isfinite(res[m]["mean"])) and len(res[m]["per_seed"]) == 4
     # different scenarios really differ (the params reached their runs)
     assert len({round(x, 6) for x in np.ravel(res["secure_throughput"]["per_seed"])}) > 4
+    dep = res["deployed"]
+    assert dep["slots"] == 30 and np.shape(dep["secure_throughput"]["per_seed"]) == (4, 2)
+    u, e, st = (np.asarray(dep[m]["per_seed"]) for m in ("throughput", "eavesdropped", "secure_throughput"))
+    assert np.all(np.isfinite(st)) and np.all(e >= 0) and np.all(u >= st) and np.all(u > 0)
 
     env, params, _ = sweep.build(cfg)
+    assert env.cfg.num_uavs == 3 and env.cfg.num_gus == 6
+    assert params.uav_mask.tolist() == [[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]] * 2
     tail = max(1, round(cfg.final_fraction * cfg.ppo_config().num_updates))
     alone_fn = jax.jit(sweep.make_train(cfg, env))
-    for scenario, seed in ((3, 1), (0, 0)):  # (num_gus 6, 30 dBm, seed 1) sat on device 1
+    deploy_fn = jax.jit(sweep.make_deploy(cfg, env))
+    for scenario, seed in ((3, 1), (0, 0)):  # (6 GUs, 3 UAVs, seed 1) sat on device 1
         one = jax.tree.map(lambda x, s=scenario: x[s], params)
-        alone = alone_fn(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), seed), one)
+        key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), seed)
+        alone = alone_fn(key, one)
         expect = float(np.asarray(alone["metrics"]["secure_throughput"])[-tail:].mean())
         assert res["secure_throughput"]["per_seed"][scenario][seed] == pytest.approx(expect, rel=1e-4, abs=1e-5)
+        deployed = deploy_fn(jax.random.fold_in(key, 1), alone["train_state"].params["actor"], one)
+        got = dep["secure_throughput"]["per_seed"][scenario][seed]
+        assert got == pytest.approx(float(deployed["secure_throughput"]), rel=1e-3, abs=1e-4)
 
 
 def test_sweep_config_errors():
