@@ -4,7 +4,7 @@
     jaxdt train --resume RUN [--set rounds=N]          # continue a run from its last round
     jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
-    jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...]
+    jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...]  (e.g. --set deploy_slots=200)
     jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs]
     jaxdt bench NAME [--quick]
 
@@ -175,9 +175,13 @@ def cmd_sweep(args) -> int:
     with open(out / "sweep.csv", "w", newline="") as f:
         w = csv.writer(f)
         names = list(cfg.grid)
-        w.writerow(names + [f"{m}_{k}" for m in sweep.METRICS for k in ("mean", "ci95")])
+        # training (last final_fraction of updates) and, with deploy_slots, the deployed final policy
+        cols = [(m, k, result[m]) for m in sweep.METRICS for k in ("mean", "ci95")]
+        if "deployed" in result:
+            cols += [(f"deployed_{m}", k, result["deployed"][m]) for m in sweep.METRICS for k in ("mean", "ci95")]
+        w.writerow(names + [f"{m}_{k}" for m, k, _ in cols])
         for i, p in enumerate(result["points"]):
-            w.writerow([p[n] for n in names] + [result[m][k][i] for m in sweep.METRICS for k in ("mean", "ci95")])
+            w.writerow([p[n] for n in names] + [stats[k][i] for _, k, stats in cols])
     from jaxdt.experiments import plots
 
     fig = plots.sweep_figure(result, out / "sweep.png")

@@ -108,7 +108,7 @@ def test_cli_train_writes_a_run_folder_and_evaluate_reads_it(tmp_path, capsys):
         (["bench", "nope"], "unknown benchmark"),
         (["train", "--resume", "/no/such/run"], "not a resumable run folder"),
         (["sweep"], "at least one --grid"),
-        (["sweep", "--grid", "num_uavs=2,3"], "fixes array shapes"),
+        (["sweep", "--grid", "follower=static,patrol"], "fixes array shapes"),
         (["sweep", "--grid", "jamming_power_dbm=18,99"], "jamming_power_dbm=99"),
     ],
 )
