@@ -5,7 +5,7 @@
     jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
     jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...]  (e.g. --set deploy_slots=200)
-    jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs]
+    jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs] [--cached-only]
     jaxdt bench NAME [--quick]
 
 ``--set`` keys are SlamConfig fields (``rounds=4``, ``method=dt-ppo``, ``kappa=1.0``), scenario
@@ -213,8 +213,10 @@ def cmd_reproduce(args) -> int:
             raise UsageError(f"unknown experiment {n!r}; choose one of {experiments.names()} or all")
     if args.seeds is not None and args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}: must be >= 1")
+    if args.cached_only and any(n not in experiments.CACHED for n in names):
+        raise UsageError(f"--cached-only works for {list(experiments.CACHED)} only (they cache each run)")
     for n in names:
-        folder = experiments.run(n, out=args.out, quick=args.quick, seeds=args.seeds)
+        folder = experiments.run(n, out=args.out, quick=args.quick, seeds=args.seeds, cached_only=args.cached_only)
         print(f"[{n}] wrote {folder}", flush=True)
     return 0
 
@@ -263,6 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quick", action="store_true", help="CI-sized run")
     r.add_argument("--seeds", type=int, default=None)
     r.add_argument("--out", default="runs")
+    r.add_argument("--cached-only", action="store_true",
+                   help="num-gus: assemble the figure from the runs already cached under OUT/.cache (train nothing)")
     r.set_defaults(fn=cmd_reproduce)
     b = sub.add_parser("bench", help="run a benchmark script")
     b.add_argument("name")

@@ -21,6 +21,16 @@ def names() -> list[str]:
     return list(_MODULES)
 
 
-def run(name: str, out: str | pathlib.Path = "runs", quick: bool = False, seeds: int | None = None) -> pathlib.Path:
+# experiments whose long runs are cached per run and can be assembled from the cache alone
+CACHED = ("num-gus",)
+
+
+def run(
+    name: str, out: str | pathlib.Path = "runs", quick: bool = False, seeds: int | None = None, cached_only: bool = False
+) -> pathlib.Path:
     module = importlib.import_module(f"jaxdt.experiments.{_MODULES[name]}")
+    if cached_only:
+        if name not in CACHED:
+            raise ValueError(f"--cached-only: {name!r} keeps no per-run cache; only {list(CACHED)} do")
+        return module.run(name, out=out, quick=quick, seeds=seeds, cached_only=True)
     return module.run(name, out=out, quick=quick, seeds=seeds)

@@ -76,7 +76,7 @@ def model_fingerprint() -> str:
 model_fingerprint()  # fixed at import, alongside the model code this process runs
 
 
-def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict]) -> dict:
+def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict | None]) -> dict | None:
     """``compute()``, stored as JSON under ``cache_dir`` keyed by ``repr(what)`` and the model code's
     fingerprint: a long experiment that is stopped resumes where it was, and a changed model
     never reuses stale numbers. ``cache_dir=None``: no cache."""
@@ -87,6 +87,8 @@ def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict
     if path.is_file():
         return json.loads(path.read_text())["result"]
     result = compute()
+    if result is None:  # a lookup that missed: nothing to store
+        return None
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps({"what": repr(what), "result": result}))

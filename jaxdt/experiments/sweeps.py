@@ -16,6 +16,7 @@ point reports the mean of the last 20% of training.
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 
 import jax
@@ -26,10 +27,11 @@ from jaxdt.experiments import common, plots
 from jaxdt.experiments.convergence import base_config
 
 
-def final_deployment(cfg: slam.SlamConfig, slots: int, cache_dir=None) -> dict:
+def final_deployment(cfg: slam.SlamConfig, slots: int, cache_dir=None, lookup_only: bool = False) -> dict | None:
     """Train ``cfg`` by its method, deploy the final policy for ``slots`` real slots -> means.
-    Cached under ``cache_dir`` (see ``common.cached``)."""
-    return common.cached(cache_dir, ("final_deployment", cfg, slots), lambda: _final_deployment(cfg, slots))
+    Cached under ``cache_dir`` (see ``common.cached``); ``lookup_only``: None if not cached."""
+    compute = (lambda: None) if lookup_only else (lambda: _final_deployment(cfg, slots))
+    return common.cached(cache_dir, ("final_deployment", cfg, slots), compute)
 
 
 def _final_deployment(cfg: slam.SlamConfig, slots: int) -> dict:
@@ -84,7 +86,9 @@ def jamming_power(name: str, out, quick: bool, seeds: int):
     return folder
 
 
-def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
+def run(name: str, out="runs", quick: bool = False, seeds: int | None = None, cached_only: bool = False):
+    """cached_only (num-gus): no DT-SLAM training; plot the points whose runs are all in the cache
+    (a long run in progress, or one that was stopped) and list the missing ones."""
     seeds = seeds or (1 if quick else 5)
     if name == "jamming-power":
         return jamming_power(name, out, quick, seeds)
@@ -95,20 +99,30 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     lines = {m: dataclasses.replace(base, method=m) for m in slam.METHODS}
     field, xlabel = "num_gus", "number of GUs"
     metrics = ("secure_throughput",)
-    result = {"values": values, "field": field, "seeds": seeds, "lines": {}}
+    cache = pathlib.Path(out) / ".cache" / (name + ("-quick" if quick else ""))
+    result = {"values": values, "field": field, "seeds": seeds, "lines": {}, "per_seed": {}, "missing": []}
     for label, cfg in lines.items():
         if label == "ideal-ppo":  # trains in the real env: every GU count x seed in one compiled sweep
             deployed, res = ideal_sweep(cfg, field, values, seeds, slots)
             result["lines"][label] = {m: {"mean": deployed[m]["mean"], "ci95": deployed[m]["ci95"]} for m in metrics}
+            result["per_seed"][label] = {m: deployed[m]["per_seed"] for m in metrics}
             result["ideal_sweep"] = {"compile_s": res["compile_s"], "run_s": res["run_s"], "deployed": deployed}
             continue
         per_value = []
         for v in values:
             c = dataclasses.replace(cfg, scenario={**cfg.scenario, field: v})
-            cache = pathlib.Path(out) / ".cache" / (name + ("-quick" if quick else ""))
-            per_value.append([final_deployment(s, slots, cache) for s in common.seed_configs(c, seeds)])
-        stats = {m: common.mean_ci([[r[m] for r in rs] for rs in per_value], axis=1) for m in metrics}
-        result["lines"][label] = {m: {"mean": mean, "ci95": half} for m, (mean, half) in stats.items()}
+            runs_ = [final_deployment(s, slots, cache, lookup_only=cached_only) for s in common.seed_configs(c, seeds)]
+            result["missing"] += [{"method": label, field: v, "seed": s} for s, r in enumerate(runs_) if r is None]
+            per_value.append(None if any(r is None for r in runs_) else runs_)
+        line, raw = {}, {}
+        for m in metrics:
+            stats = [common.mean_ci([r[m] for r in rs]) if rs else (math.nan, math.nan) for rs in per_value]
+            line[m] = {"mean": [float(a) for a, _ in stats], "ci95": [float(b) for _, b in stats]}
+            raw[m] = [None if rs is None else [r[m] for r in rs] for rs in per_value]
+        result["lines"][label], result["per_seed"][label] = line, raw
+    if result["missing"]:
+        print(f"[{name}] {len(result['missing'])} runs not in the cache {cache}: their points are left out "
+              f"(run without --cached-only to train them)", flush=True)  # fmt: skip
     plots.lines_figure(values, result["lines"], metrics, xlabel, folder / f"{name}.png")
     common.save(folder, name, result)
     return folder
