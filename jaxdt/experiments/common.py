@@ -76,14 +76,18 @@ def model_fingerprint() -> str:
 model_fingerprint()  # fixed at import, alongside the model code this process runs
 
 
+def cache_key(what: Any) -> str:
+    """The cache entry's name: ``repr(what)`` under this process's model code."""
+    return hashlib.sha256(f"{model_fingerprint()}|{what!r}".encode()).hexdigest()[:24]
+
+
 def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict | None]) -> dict | None:
     """``compute()``, stored as JSON under ``cache_dir`` keyed by ``repr(what)`` and the model code's
     fingerprint: a long experiment that is stopped resumes where it was, and a changed model
     never reuses stale numbers. ``cache_dir=None``: no cache."""
     if cache_dir is None:
         return compute()
-    key = hashlib.sha256(f"{model_fingerprint()}|{what!r}".encode()).hexdigest()[:24]
-    path = pathlib.Path(cache_dir) / f"{key}.json"
+    path = pathlib.Path(cache_dir) / f"{cache_key(what)}.json"
     if path.is_file():
         return json.loads(path.read_text())["result"]
     result = compute()
