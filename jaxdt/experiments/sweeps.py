@@ -6,7 +6,8 @@
 
 num-gus: each point trains the method, deploys the final policy in the real env and averages
 over seeds (mean, 95% CI). Ideal PPO trains in the real env, so its GU counts x seeds are one
-compiled ``jaxdt.sweep`` (GUs padded to the largest count); DT-SLAM's rounds refit GPs on the
+compiled ``jaxdt.sweep`` (GUs padded to the largest count), at the DT methods' real-interaction
+budget and at 100x it; DT-SLAM's rounds refit GPs on the
 host and run one (method, GU count, seed) at a time, each result cached on disk. jamming-power compares jamming schemes, not
 learning methods: its 3 schemes x 5 powers x seeds policies are trained by PPO directly in the
 real env, all in ONE compiled program (``jaxdt.sweep``, sharded over the devices), and each
@@ -24,7 +25,7 @@ import jax
 import jaxdt
 from jaxdt import parallel, slam, sweep
 from jaxdt.experiments import common, plots
-from jaxdt.experiments.convergence import base_config
+from jaxdt.experiments.convergence import LONG, base_config
 
 
 def final_deployment(cfg: slam.SlamConfig, slots: int, cache_dir=None, lookup_only: bool = False) -> dict | None:
@@ -101,12 +102,19 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None, ca
     metrics = ("secure_throughput",)
     cache = pathlib.Path(out) / ".cache" / (name + ("-quick" if quick else ""))
     result = {"values": values, "field": field, "seeds": seeds, "lines": {}, "per_seed": {}, "missing": []}
+    # Ideal PPO also with LONG x the real-interaction budget: the paper's "upper bound" is a
+    # well-trained Ideal PPO, which the equal-budget one is not (see the convergence experiment)
+    factor = 2 if quick else LONG
+    lines[f"ideal-ppo x{factor}"] = dataclasses.replace(
+        base, method="ideal-ppo", ideal_steps=factor * base.rounds * base.deploy_slots
+    )
     for label, cfg in lines.items():
-        if label == "ideal-ppo":  # trains in the real env: every GU count x seed in one compiled sweep
+        if cfg.method == "ideal-ppo":  # trains in the real env: every GU count x seed in one compiled sweep
             deployed, res = ideal_sweep(cfg, field, values, seeds, slots)
             result["lines"][label] = {m: {"mean": deployed[m]["mean"], "ci95": deployed[m]["ci95"]} for m in metrics}
             result["per_seed"][label] = {m: deployed[m]["per_seed"] for m in metrics}
-            result["ideal_sweep"] = {"compile_s": res["compile_s"], "run_s": res["run_s"], "deployed": deployed}
+            result.setdefault("ideal_sweeps", {})[label] = {"compile_s": res["compile_s"], "run_s": res["run_s"],
+                                                            "env_steps": res["env_steps"], "deployed": deployed}  # fmt: skip
             continue
         per_value = []
         for v in values:
