@@ -266,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seeds", type=int, default=None)
     r.add_argument("--out", default="runs")
     r.add_argument("--cached-only", action="store_true",
-                   help="num-gus: assemble the figure from the runs already cached under OUT/.cache (train nothing)")
+                   help="num-gus: assemble the figure from the DT-SLAM runs already cached under OUT/.cache "
+                        "(trains none; the Ideal PPO sweeps, minutes, run if not cached)")
     r.set_defaults(fn=cmd_reproduce)
     b = sub.add_parser("bench", help="run a benchmark script")
     b.add_argument("name")

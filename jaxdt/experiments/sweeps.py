@@ -44,10 +44,10 @@ def _final_deployment(cfg: slam.SlamConfig, slots: int) -> dict:
     return {k: float(tr[k].mean()) for k in ("secure_throughput", "throughput", "eavesdropped")}
 
 
-def ideal_sweep(cfg: slam.SlamConfig, field: str, values: list, seeds: int, slots: int):
+def ideal_sweep(cfg: slam.SlamConfig, field: str, values: list, seeds: int, slots: int, cache_dir=None):
     """Ideal PPO (``slam.run_ideal``'s learner and budget) for every value x seed in ONE compiled
     program (``jaxdt.sweep``; GU counts padded), each final policy deployed for ``slots`` real
-    slots. -> (deployed stats per metric, the sweep's result)."""
+    slots; cached like the DT runs. -> (deployed stats per metric, the sweep's timings)."""
     pc = slam.ideal_ppo_config(cfg)
     skip = ("total_timesteps", "log_info_keys")
     scfg = sweep.SweepConfig(
@@ -55,8 +55,13 @@ def ideal_sweep(cfg: slam.SlamConfig, field: str, values: list, seeds: int, slot
         total_timesteps=pc.total_timesteps, seed=cfg.seed, deploy_slots=slots,
         ppo={f.name: getattr(pc, f.name) for f in dataclasses.fields(pc) if f.name not in skip},
     )  # fmt: skip
-    mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
-    res = sweep.run(scfg, mesh=mesh, log=cfg.log)
+
+    def compute():
+        mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
+        res = sweep.run(scfg, mesh=mesh, log=cfg.log)
+        return {"deployed": res["deployed"], **{k: res[k] for k in ("compile_s", "run_s", "env_steps")}}
+
+    res = common.cached(cache_dir, ("ideal_sweep", scfg), compute)
     return res["deployed"], res
 
 
@@ -110,7 +115,7 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None, ca
     )
     for label, cfg in lines.items():
         if cfg.method == "ideal-ppo":  # trains in the real env: every GU count x seed in one compiled sweep
-            deployed, res = ideal_sweep(cfg, field, values, seeds, slots)
+            deployed, res = ideal_sweep(cfg, field, values, seeds, slots, cache)
             result["lines"][label] = {m: {"mean": deployed[m]["mean"], "ci95": deployed[m]["ci95"]} for m in metrics}
             result["per_seed"][label] = {m: deployed[m]["per_seed"] for m in metrics}
             result.setdefault("ideal_sweeps", {})[label] = {"compile_s": res["compile_s"], "run_s": res["run_s"],
