@@ -7,9 +7,10 @@
 num-gus: each point trains the method, deploys the final policy in the real env and averages
 over seeds (mean, 95% CI). Ideal PPO trains in the real env, so its GU counts x seeds are one
 compiled ``jaxdt.sweep`` (GUs padded to the largest count), at the DT methods' real-interaction
-budget and at 100x it; DT-SLAM's rounds refit GPs on the
-host and run one (method, GU count, seed) at a time, each result cached on disk. jamming-power compares jamming schemes, not
-learning methods: its 3 schemes x 5 powers x seeds policies are trained by PPO directly in the
+budget and at 100x it; DT-SLAM's rounds refit GPs on the host, so its runs go one (method, GU
+count, seed) at a time, each result cached on disk.
+
+jamming-power compares jamming schemes, not learning methods: its 3 schemes x 5 powers x seeds policies are trained by PPO directly in the
 real env, all in ONE compiled program (``jaxdt.sweep``, sharded over the devices), and each
 point reports the mean of the last 20% of training.
 """
