@@ -58,7 +58,9 @@ def slam_run(cfg: slam.SlamConfig) -> dict:
     return dict(_SLAM_RUNS[key])
 
 
-# the modules whose code decides a run's numbers; a cached result is reused only while they are unchanged
+# the modules whose code decides a run's numbers; a cached result is reused only while they are unchanged.
+# Known gap: the deployment/sweep code in experiments/ and sweep.py is not covered, so a change there
+# must be followed by clearing OUT/.cache by hand (adding them now would void every cached run).
 _MODEL_CODE = ("config.py", "physics.py", "rng.py", "slam.py", "envs", "rl", "twin")
 
 
