@@ -29,12 +29,23 @@ def linear_to_db(x: jax.Array) -> jax.Array:
 # --- channels (Sec. III-C) ----------------------------------------------------------------
 
 
+def planar_squared_distance(a: jax.Array, b: jax.Array) -> jax.Array:
+    """|a_i - b_j|^2 in the plane. a: [A, 2], b: [B, 2] -> [A, B].
+
+    Per coordinate rather than (a[:, None] - b[None]) reduced over a trailing axis of 2: XLA's
+    CPU backend runs [A, B] planes far faster than a 4-D broadcast reduced over pairs under vmap
+    (measured: the best response's path loss ~2x; the same floats, x^2 + y^2 either way).
+    """
+    dx = a[:, 0, None] - b[None, :, 0]
+    dy = a[:, 1, None] - b[None, :, 1]
+    return dx * dx + dy * dy
+
+
 def squared_distance(a: jax.Array, b: jax.Array, dz: jax.Array) -> jax.Array:
     """|a_i - b_j|^2 in 3-D. a: [A, 2], b: [B, 2], dz: height difference. -> [A, B]."""
-    d = a[:, None, :] - b[None, :, :]
     # Floor at 1 m^2: the path-loss model holds in the far field only (a GU right under a UAV
     # is still 100 m away in 3-D, so this only guards degenerate altitudes).
-    return jnp.maximum(jnp.sum(d * d, axis=-1) + dz * dz, 1.0)
+    return jnp.maximum(planar_squared_distance(a, b) + dz * dz, 1.0)
 
 
 def large_scale_gain_db(d2: jax.Array, ref_gain_db: jax.Array, alpha: jax.Array) -> jax.Array:
@@ -122,6 +133,17 @@ def gu_uav_rates(
     return x * rate_mbps(p_gu * gain, noise + interference, bandwidth_hz)
 
 
+def _same_channel(rx: jax.Array, assign: jax.Array) -> jax.Array:
+    """sum_p rx_p [p on the same channel as q], i.e. (rx @ assign) @ assign.T. rx: [..., N];
+    assign: [N, K] one-hot rows or zero. -> [..., N].
+
+    The first product as broadcast-and-reduce: under vmap it is a batch of [9, 30] x [30, 3]
+    products, which XLA's CPU dot runs one small matrix at a time (measured ~1.5x slower); the
+    second stays a matmul, which XLA fuses well."""
+    power = jnp.sum(rx[..., :, None] * assign, axis=-2)  # [..., K]
+    return power @ assign.T
+
+
 def eavesdropper_gu_rates(
     x: jax.Array,
     gain_e: jax.Array,
@@ -144,7 +166,7 @@ def eavesdropper_gu_rates(
     rx = p_gu * gain_e  # [..., Q]
     scheduled = jnp.sum(x, axis=1)  # [Q], 0/1 by (1)
     # power on each UAV's channel, back onto its GUs, minus the GU's own signal
-    interference = (rx @ x) @ x.T - rx * scheduled
+    interference = _same_channel(rx, x) - rx * scheduled
     jamming = jnp.sum(jam * p_jam * jam_gain_e, axis=-1, keepdims=True)  # (7)
     return scheduled * rate_mbps(rx, noise + interference + jamming, bandwidth_hz)
 
@@ -180,7 +202,7 @@ def eavesdropper_u2u_rates(
     """
     rx = p_uav * gain_e  # [..., Z]
     sending = jnp.sum(phi, axis=1)  # [Z]
-    interference = (rx @ phi) @ phi.T - rx * sending
+    interference = _same_channel(rx, phi) - rx * sending
     jamming = jnp.sum(jam * p_jam * jam_gain_e, axis=-1, keepdims=True)
     return sending * rate_mbps(rx, noise + interference + jamming, bandwidth_hz)
 
@@ -257,8 +279,7 @@ def secure_throughput(u: jax.Array, eavesdropped: jax.Array, lam: jax.Array) -> 
 def collision_penalty(pos: jax.Array, d_min: jax.Array, mask: jax.Array | None = None) -> jax.Array:
     """r_f: number of LE-UAV pairs {z, z'} closer than d_min (unordered pairs) [I-7]. pos [Z, 2];
     mask [Z] (1 = exists): pairs with a padded UAV never count [I-18]."""
-    d = pos[:, None, :] - pos[None, :, :]
-    close = jnp.sum(d * d, axis=-1) < d_min * d_min
+    close = planar_squared_distance(pos, pos) < d_min * d_min
     if mask is not None:
         close = close & (mask[:, None] > 0) & (mask[None, :] > 0)
     upper = jnp.triu(jnp.ones(close.shape, bool), k=1)

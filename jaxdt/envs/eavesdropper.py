@@ -90,8 +90,8 @@ def best_response(
 
     def score(cands):
         e = expected_eavesdropping(cands, world, uav_pos, plan, dec, params)
-        d = cands[:, None, :] - uav_pos[None, :, :]
-        near = (jnp.sum(d * d, axis=-1) < params.d_min**2) & (params.uav_mask[None, :] > 0)  # padded UAVs: never
+        near = physics.planar_squared_distance(cands, uav_pos) < params.d_min**2
+        near = near & (params.uav_mask[None, :] > 0)  # padded UAVs: never
         unsafe = jnp.sum(near, axis=1)
         return e - 1e9 * unsafe
 

@@ -153,11 +153,15 @@ class SecureUAV(Environment):
     def sample_exogenous(self, key: jax.Array, state: EnvState, params: EnvParams) -> Exogenous:
         k_f, k_e, k_a = jax.random.split(key, 3)
         q, z = self.cfg.num_gus, self.cfg.num_uavs
-        return Exogenous(
+        exo = Exogenous(
             fading_uav=uav_fading_normals(k_f, q, z),
             fading_ea=rng.normal(k_e, (q, 2)),
             arrivals=sample_arrivals(k_a, self.arrival_rate(state, params), params, max_arrivals(self.cfg)),
         )
+        # Materialise the draws: otherwise XLA fuses the normals' erfinv into the consumers of
+        # their transposed [Q, Z, 2] layout (the channel gains), an unvectorised loop that cost
+        # ~30% of a step (measured with the profiler; 77k -> 99k steps/s on 2 host devices).
+        return jax.lax.optimization_barrier(exo)
 
     # --- hooks: what the twin replaces by its models -------------------------------------------
     def bonus(self, mismatch: jax.Array, params: EnvParams) -> jax.Array:

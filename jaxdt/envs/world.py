@@ -65,7 +65,7 @@ def hotspot_centres(world: World, time: jax.Array, params: EnvParams) -> jax.Arr
 def arrival_rate(world: World, time: jax.Array, params: EnvParams) -> jax.Array:
     """lambda_q(t): mean packets per slot at each GU = base + peak * sum_h exp(-|k_q - c_h|^2/2r^2). -> [Q]."""
     c = hotspot_centres(world, time, params)
-    d2 = jnp.sum((world.gu_pos[:, None, :] - c[None, :, :]) ** 2, axis=-1)
+    d2 = physics.planar_squared_distance(world.gu_pos, c)
     bump = jnp.sum(jnp.exp(-0.5 * d2 / params.hotspot_radius_m**2), axis=-1)
     return params.base_rate + params.hotspot_rate * bump
 
