@@ -58,10 +58,14 @@ def slam_run(cfg: slam.SlamConfig) -> dict:
     return dict(_SLAM_RUNS[key])
 
 
-# the modules whose code decides a run's numbers; a cached result is reused only while they are unchanged.
-# Known gap: the deployment/sweep code in experiments/ and sweep.py is not covered, so a change there
-# must be followed by clearing OUT/.cache by hand (adding them now would void every cached run).
-_MODEL_CODE = ("config.py", "physics.py", "rng.py", "slam.py", "envs", "rl", "twin")
+# the modules whose code decides a run's numbers; a cached result is reused only while they are
+# unchanged. The experiments' own code (deployment, seeds, sweeps) counts too; only plots.py, which
+# draws cached numbers and never computes them, is left out so that restyling a figure keeps the cache.
+_MODEL_CODE = (
+    "config.py", "physics.py", "rng.py", "slam.py", "sweep.py", "parallel.py", "envs", "rl", "twin",
+    "experiments",
+)  # fmt: skip
+_NOT_MODEL_CODE = ("experiments/plots.py",)
 
 
 @functools.cache  # once per process, when the code it describes has just been imported
@@ -71,6 +75,8 @@ def model_fingerprint() -> str:
     h = hashlib.sha256()
     for part in _MODEL_CODE:
         for f in sorted((root / part).rglob("*.py")) if (root / part).is_dir() else [root / part]:
+            if f.relative_to(root).as_posix() in _NOT_MODEL_CODE:
+                continue
             h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
     return h.hexdigest()[:16]
 
