@@ -162,20 +162,28 @@ def main(argv=None):
     return res
 
 
+HARNESS = ("profile_step.py", "env_throughput.py", "ppo_throughput.py")
+
+
 def plot(res: dict, path: pathlib.Path, top: int) -> None:
+    """Two panels: innermost source lines, and functions inclusive of what they call."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = res["by_line"][:top][::-1]
-    fig, ax = plt.subplots(figsize=(9, 0.28 * len(rows) + 1.2))
-    ax.barh([r["line"] for r in rows], [100 * r["share"] for r in rows])
-    ax.set_xlabel("share of the XLA thunk time (%)")
-    ax.set_title(f"{res['what']} ({res['follower']}, {res['num_envs']} envs): {res['us_per_env_step']:.1f} µs / env step")
-    ax.tick_params(axis="y", labelsize=7)
+    lines = res["by_line"][:top][::-1]
+    funcs = [r for r in res["by_function"] if not r["function"].startswith(HARNESS)][:top][::-1]
+    fig, ax = plt.subplots(1, 2, figsize=(15, 0.28 * top + 1.4))
+    ax[0].barh([r["line"] for r in lines], [100 * r["share"] for r in lines])
+    ax[0].set(xlabel="share of the XLA thunk time (%)", title="by source line (a fusion's root)")
+    ax[1].barh([r["function"] for r in funcs], [100 * r["share"] for r in funcs], color="tab:orange")
+    ax[1].set(xlabel="share of the XLA thunk time (%)", title="by function, inclusive")
+    for a in ax:
+        a.tick_params(axis="y", labelsize=7)
+    fig.suptitle(f"{res['what']} ({res['follower']}, {res['num_envs']} envs): {res['us_per_env_step']:.1f} µs / env step")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
 
 
 if __name__ == "__main__":
