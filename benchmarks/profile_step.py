@@ -33,8 +33,6 @@ import tempfile  # noqa: E402
 
 import jax  # noqa: E402
 
-jax.config.update("jax_traceback_in_locations_limit", 40)  # whole call chains in the HLO metadata
-
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 OUT = ROOT / "benchmarks" / "results"
