@@ -5,7 +5,7 @@
     python benchmarks/profile_step.py --follower static --num-envs 256
     python benchmarks/profile_step.py --quick          # 64 envs, a smoke run
 
-Runs the jitted program once to compile, once under ``jax.profiler`` (one XLA CPU device, so the
+Compiles the jitted program once, runs it once to warm up and once under ``jax.profiler`` (one XLA CPU device, so the
 thunks run one after another), then charges each XLA thunk's measured time to the jaxdt source
 line that XLA recorded for it (the compiled HLO's stack frames: a fusion is charged to the line of
 its root op, so a fused producer's cost appears under its consumer). Reading the trace needs
@@ -122,13 +122,15 @@ def main(argv=None):
     if args.quick:
         args.num_envs = 64
     fn, fn_args, steps = program(args.what, args.follower, args.num_envs)
-    jax.block_until_ready(fn(*fn_args))  # compile
+    # compile once: the executable that is traced is the one whose HLO names the thunks
+    compiled = fn.lower(*fn_args).compile()
+    jax.block_until_ready(compiled(*fn_args))  # warm-up
     with tempfile.TemporaryDirectory() as tmp:
         jax.profiler.start_trace(tmp)
-        jax.block_until_ready(fn(*fn_args))
+        jax.block_until_ready(compiled(*fn_args))
         jax.profiler.stop_trace()
         times = thunk_times(tmp)
-    inst, chains = stack_frames(fn.lower(*fn_args).compile().as_text())
+    inst, chains = stack_frames(compiled.as_text())
 
     by_line, by_function, total = collections.Counter(), collections.Counter(), 0
     for name, us in times.items():

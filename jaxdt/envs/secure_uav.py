@@ -160,7 +160,7 @@ class SecureUAV(Environment):
         )
         # Materialise the draws: otherwise XLA fuses the normals' erfinv into the consumers of
         # their transposed [Q, Z, 2] layout (the channel gains), an unvectorised loop that cost
-        # ~30% of a step (measured with the profiler; 77k -> 99k steps/s on 2 host devices).
+        # 17% of a step (benchmarks/profile_step.py; 82k -> 99k steps/s on 2 host devices).
         return jax.lax.optimization_barrier(exo)
 
     # --- hooks: what the twin replaces by its models -------------------------------------------

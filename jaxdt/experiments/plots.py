@@ -26,9 +26,10 @@ def lines_figure(values, lines: dict, metrics, xlabel: str, path: pathlib.Path, 
     fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
     for ax, m in zip(axes[0], metrics):
         for label, line in lines.items():
-            variant = label not in COLORS and label.split(" ")[0] in COLORS  # e.g. "ideal-ppo x100"
+            base = label.split(" ")[0]  # a variant such as "ideal-ppo x100" takes its method's colour
+            variant = label != base and base in COLORS
             ax.errorbar(values, line[m]["mean"], yerr=line[m]["ci95"], marker="s" if variant else "o", capsize=3,
-                        label=label, color=COLORS.get(label.split(" ")[0]), linestyle="--" if variant else "-")  # fmt: skip
+                        label=label, color=COLORS.get(base), linestyle="--" if variant else "-")  # fmt: skip
         ax.set(xlabel=xlabel, ylabel=f"{m.replace('_', ' ')} (Mbit/slot)", title=(titles or {}).get(m, ""))
         ax.legend()
     fig.tight_layout()

@@ -10,9 +10,10 @@ compiled ``jaxdt.sweep`` (GUs padded to the largest count), at the DT methods' r
 budget and at 100x it; DT-SLAM's rounds refit GPs on the host, so its runs go one (method, GU
 count, seed) at a time, each result cached on disk.
 
-jamming-power compares jamming schemes, not learning methods: its 3 schemes x 5 powers x seeds policies are trained by PPO directly in the
-real env, all in ONE compiled program (``jaxdt.sweep``, sharded over the devices), and each
-point reports the mean of the last 20% of training.
+jamming-power compares jamming schemes, not learning methods: its 3 schemes x 5 powers x seeds
+policies are trained by PPO directly in the real env, all in ONE compiled program
+(``jaxdt.sweep``, sharded over the devices), and each point reports the mean of the last 20% of
+training.
 """
 
 from __future__ import annotations
