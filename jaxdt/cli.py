@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-BENCHMARKS = ("env_throughput", "twin_fit", "twin_step", "ppo_gymnax", "ppo_throughput", "scaling", "profile_step")
+BENCHMARKS = ("env_throughput", "best_response", "twin_fit", "twin_step", "ppo_gymnax", "ppo_throughput", "scaling", "profile_step")
 
 
 class UsageError(Exception):

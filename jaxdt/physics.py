@@ -138,8 +138,8 @@ def _same_channel(rx: jax.Array, assign: jax.Array) -> jax.Array:
     assign: [N, K] one-hot rows or zero. -> [..., N].
 
     The first product as broadcast-and-reduce: under vmap it is a batch of [9, 30] x [30, 3]
-    products, which XLA's CPU dot runs one small matrix at a time (that thunk ~1.5x slower, the
-    whole step ~5%); the second stays a matmul, which XLA fuses well."""
+    products, which XLA's CPU dot runs one small matrix at a time. Timed in one process, the
+    whole step is the same within noise with two matmuls or two reductions (docs/PERFORMANCE.md)."""
     power = jnp.sum(rx[..., :, None] * assign, axis=-2)  # [..., K]
     return power @ assign.T
 

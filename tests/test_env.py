@@ -369,3 +369,45 @@ def test_jamming_reduces_eavesdropping():
     _, _, jammed = tr(state, {**base, "mode": jnp.array([0, 1], jnp.int32)}, exo, params)
     assert float(jammed["eavesdropped"]) < 0.5 * float(quiet["eavesdropped"])
     assert float(jammed["collected"]) == pytest.approx(float(quiet["collected"]), rel=1e-5)
+
+
+def test_best_response_beats_its_own_candidates_and_nearly_matches_a_dense_grid():
+    """The default grid's pick scores at least as well as every coarse candidate (staying
+    included) and, averaged over random states, within 1% of a 4 x 16 + refine grid
+    (benchmarks/best_response.py measures this at scale)."""
+    from jaxdt.envs import eavesdropper
+    from jaxdt.envs.secure_uav import bs_position, fly
+
+    env, params = jaxdt.make("SecureUAV-v0", num_gus=10)
+    space = env.action_space(params)
+    keys = jax.random.split(jax.random.PRNGKey(3), 64)
+    _, state = jax.vmap(env.reset, (0, None))(keys, params)
+    act = jax.vmap(space.sample)(keys)
+    # a few random slots so buffers, queues and positions are not the take-off ones
+    for k in jax.random.split(jax.random.PRNGKey(4), 3):
+        _, state, *_ = jax.vmap(env.step, (0, 0, 0, None))(jax.random.split(k, 64), state, act, params)
+    bs = bs_position(params)
+    dense = env.cfg.replace(ea_rings=4, ea_angles=16)
+
+    @jax.jit
+    @jax.vmap
+    def scores(st, a):
+        dec = actions.decode(a, params)
+        uav = fly(st.uav_pos, dec, params)
+        plan = eavesdropper.expected_plan(st.world, st.ea_pos, uav, st.queue, st.buffer, dec, params, bs)
+        grid = eavesdropper.clip_to_area(
+            st.ea_pos + params.v_max * params.t_fly * eavesdropper.polar_offsets(1, 8), params
+        )
+        picks = jnp.stack([
+            eavesdropper.best_response(c, st.world, st.ea_pos, uav, st.queue, st.buffer, dec, params, bs)
+            for c in (env.cfg, dense)
+        ])
+        return (eavesdropper.safe_scores(picks, st.world, uav, plan, dec, params),
+                eavesdropper.safe_scores(grid, st.world, uav, plan, dec, params))
+
+    picked, grid = scores(state, act)
+    default, fine = picked[:, 0], picked[:, 1]
+    assert jnp.all(default >= grid.max(axis=1) - 1e-5 * jnp.abs(grid.max(axis=1)))
+    active = fine > 1e-6
+    assert int(active.sum()) > 32
+    assert float(jnp.mean(default[active] / fine[active])) > 0.99

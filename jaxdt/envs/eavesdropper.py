@@ -69,6 +69,23 @@ def clip_to_area(pos: jax.Array, params: EnvParams) -> jax.Array:
     return jnp.clip(pos, 0.0, params.area_size)
 
 
+def expected_plan(world: World, ea_pos, uav_pos, queue, buffer, dec: Decoded, params: EnvParams, bs_pos):
+    """The LE-UAVs' slot as the EA-UAV predicts it from mean channels [I-12]. -> LeaderPlan."""
+    ch = mean_channels(world, uav_pos, ea_pos, params, bs_pos)
+    return network.leader_side(queue, buffer, dec, ch.g2u, ch.u2f, params)
+
+
+def safe_scores(candidates, world: World, uav_pos, plan: network.LeaderPlan, dec: Decoded, params: EnvParams):
+    """Expected E(t) at each candidate [C, 2], minus 1e9 per LE-UAV closer than d_m (2a). -> [C].
+
+    So a candidate that breaks (2a) loses to any that keeps it, and unsafe ones still rank
+    among themselves by how few LE-UAVs they crowd."""
+    e = expected_eavesdropping(candidates, world, uav_pos, plan, dec, params)
+    near = physics.planar_squared_distance(candidates, uav_pos) < params.d_min**2
+    near = near & (params.uav_mask[None, :] > 0)  # padded UAVs: never
+    return e - 1e9 * jnp.sum(near, axis=1)
+
+
 def best_response(
     cfg: ScenarioConfig,
     world: World,
@@ -83,17 +100,14 @@ def best_response(
     """argmax of the expected E(t) over reachable candidates (17), coarse then fine. -> [2].
 
     Candidates closer than d_m to a LE-UAV are dominated by any that are not (2a).
+    ``benchmarks/best_response.py`` measures what each grid costs and how close it gets to a
+    dense grid's optimum.
     """
     max_step = params.v_max * params.t_fly
-    ch = mean_channels(world, uav_pos, ea_pos, params, bs_pos)
-    plan = network.leader_side(queue, buffer, dec, ch.g2u, ch.u2f, params)
+    plan = expected_plan(world, ea_pos, uav_pos, queue, buffer, dec, params, bs_pos)
 
     def score(cands):
-        e = expected_eavesdropping(cands, world, uav_pos, plan, dec, params)
-        near = physics.planar_squared_distance(cands, uav_pos) < params.d_min**2
-        near = near & (params.uav_mask[None, :] > 0)  # padded UAVs: never
-        unsafe = jnp.sum(near, axis=1)
-        return e - 1e9 * unsafe
+        return safe_scores(cands, world, uav_pos, plan, dec, params)
 
     coarse = clip_to_area(ea_pos + max_step * polar_offsets(cfg.ea_rings, cfg.ea_angles), params)
     s = score(coarse)

@@ -217,10 +217,7 @@ class SecureUAV(Environment):
         bs = bs_position(params)
         arrivals = exo.arrivals * params.gu_mask  # padded GUs generate nothing
         max_step = params.v_max * params.t_fly
-        # flying sub-slot: (2); moves beyond t_f v_m are clipped to it and penalised by r_v
-        norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
-        step = dec.step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9))
-        uav_pos = eavesdropper.clip_to_area(state.uav_pos + step, params)
+        uav_pos = fly(state.uav_pos, dec, params)
         ea_pos, ea_mismatch, ea_speeding = self.follow(state, uav_pos, dec, params, bs, exo)
         ch, g2u_db, ch_mismatch = self.channels(state, uav_pos, ea_pos, exo, params)
         out = network.run_slot(state.queue, state.buffer, dec, ch, arrivals, params)
@@ -317,6 +314,15 @@ class SecureUAV(Environment):
             rate = self.arrival_rate(state, params) * params.packet_mbit
             parts += [state.queue / params.uav_buffer_mbit, rate * params.gu_mask / params.rate_scale]
         return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
+
+
+def fly(uav_pos: jax.Array, dec: actions.Decoded, params: EnvParams) -> jax.Array:
+    """The flying sub-slot (2): LE-UAV positions [Z, 2] after the requested steps; moves beyond
+    t_f v_m are clipped to it (and penalised by r_v in (18)), positions stay inside the area."""
+    max_step = params.v_max * params.t_fly
+    norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
+    step = dec.step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9))
+    return eavesdropper.clip_to_area(uav_pos + step, params)
 
 
 def uav_fading_normals(key: jax.Array, num_gus: int, num_uavs: int) -> jax.Array:

@@ -34,7 +34,7 @@ from jaxdt import spaces
 from jaxdt.config import EnvParams, ScenarioConfig
 from jaxdt.envs import actions, eavesdropper
 from jaxdt.envs.environment import Environment
-from jaxdt.envs.secure_uav import EnvState, SecureUAV
+from jaxdt.envs.secure_uav import EnvState, SecureUAV, fly
 
 
 def move_as_params(follower_params: Any, obs: jax.Array) -> jax.Array:
@@ -50,11 +50,7 @@ def game_of(cfg: ScenarioConfig) -> SecureUAV:
 
 def leader_positions(state: EnvState, action: dict, params: EnvParams) -> jax.Array:
     """The LE-UAVs' positions [Z, 2] after flying ``action`` (2): the step clipped to t_f v_m."""
-    dec = actions.decode(action, params)
-    max_step = params.v_max * params.t_fly
-    norm = jnp.sqrt(jnp.sum(dec.step * dec.step, axis=-1, keepdims=True))
-    step = dec.step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9))
-    return eavesdropper.clip_to_area(state.uav_pos + step, params)
+    return fly(state.uav_pos, actions.decode(action, params), params)
 
 
 def follower_obs(state: EnvState, leader_action: dict, params: EnvParams) -> jax.Array:
