@@ -101,7 +101,7 @@ def main(argv=None):
     devices = jax.devices()
     one, all_devs = devices[:1], devices
     steps = 20 if args.quick else 100
-    batches = [1, 64, 1024] if args.quick else [1, 64, 1024, 4096, 16384]
+    batches = [1, 64, 1024] if args.quick else [1, 64, 256, 1024, 4096, 16384]
     env, params = jaxdt.make("SecureUAV-v0")
     res: dict = {
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "devices": len(devices)},

@@ -10,6 +10,9 @@
   (``--xla_force_host_platform_device_count=2``); ``jax_1device`` runs on one, ``sharded_2devices``
   is the same learner (same global batch) with ``make_train(mesh=...)`` sharding its envs and
   minibatches over both (gradients all-reduced by XLA).
+- The ceiling: the env alone at the same ``num_envs`` (random valid actions, the rollout of
+  ``env_throughput.py``), on 1 device and sharded over 2. Training steps/s cannot exceed it: every
+  training step is an env step plus the learner's share (policy, GAE, 4 epochs of updates).
 - Stable-Baselines3 PPO on ``jaxdt.wrappers.GymnasiumEnv(flatten=True)`` (one env, MlpPolicy,
   n_steps 50) if ``import stable_baselines3`` works; otherwise ``"sb3": null`` with the reason.
   SB3 needs torch (a multi-GB install), so it is not a dependency.
@@ -34,6 +37,9 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import env_throughput  # noqa: E402
+
 import jaxdt  # noqa: E402
 from jaxdt.rl.ppo import PPOConfig, make_train  # noqa: E402
 
@@ -145,6 +151,10 @@ def plot(result: dict, path: Path) -> None:
     if two:
         ax.plot([r["num_envs"] for r in two], [r["steps_per_s"] for r in two], "s--",
                 label="envs sharded over 2 host devices")  # fmt: skip
+    ceiling = result.get("env_alone") or []
+    if ceiling:
+        ax.plot([c["num_envs"] for c in ceiling], [c.get("sharded", c["one_device"]) for c in ceiling], "k^:",
+                label="the env alone (random actions): the ceiling")  # fmt: skip
     if result["sb3"]:
         ax.axhline(result["sb3"]["steps_per_s"], color="gray", ls=":", label="SB3 PPO, 1 env")
     ax.set_xscale("log", base=2)
@@ -174,7 +184,7 @@ def main(argv=None) -> dict:
     repeats = args.repeats or (1 if args.quick else 2)
     env, env_params = jaxdt.make("SecureUAV-v0")  # the paper's scale: 30 GUs, 3 UAVs
 
-    rows, two = [], []
+    rows, two, env_only = [], [], []
     for n in num_envs:
         row = time_jax(env, env_params, n, args.num_steps, num_updates, repeats)
         print(f"[1 device] num_envs {n:5d}: {row['steps_per_s']:10.0f} steps/s "
@@ -186,6 +196,17 @@ def main(argv=None) -> dict:
             print(f"[2 devices, sharded] num_envs {n:5d}: {r2['steps_per_s']:10.0f} steps/s",
                   flush=True)  # fmt: skip
         two.append(r2)
+        devices = jax.devices()
+        ceiling = {"num_envs": n, "one_device": env_throughput.time_jax(env, env_params, n, args.num_steps, devices[:1])}
+        if r2:
+            ceiling["sharded"] = env_throughput.time_jax(env, env_params, n, args.num_steps, devices[:2])
+        row["share_of_env_ceiling"] = row["steps_per_s"] / ceiling["one_device"]
+        if r2:
+            r2["share_of_env_ceiling"] = r2["steps_per_s"] / ceiling["sharded"]
+        env_only.append(ceiling)
+        print(f"[env alone]  num_envs {n:5d}: {ceiling['one_device']:10.0f} steps/s on 1 device"
+              + (f", {ceiling['sharded']:10.0f} sharded" if r2 else "")
+              + f" -> training runs at {row['share_of_env_ceiling']:.0%} of the env's own speed", flush=True)
 
     if args.no_sb3:
         sb3, sb3_note = None, "skipped (--no-sb3)"
@@ -206,6 +227,7 @@ def main(argv=None) -> dict:
         f"excluded), best of {repeats}; includes rollouts, GAE and all gradient steps",
         "jax_1device": rows,
         "sharded_2devices": two,
+        "env_alone": env_only,
         "devices_note": "jax_1device: device 0 of 2 forced host devices; sharded_2devices: the "
         "same learner with make_train(mesh=2 devices), envs and minibatches sharded",
         "sb3": sb3,
