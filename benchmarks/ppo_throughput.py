@@ -154,7 +154,8 @@ def plot(result: dict, path: Path) -> None:
     ceiling = result.get("env_alone") or []
     if ceiling:
         ax.plot([c["num_envs"] for c in ceiling], [c.get("sharded", c["one_device"]) for c in ceiling], "k^:",
-                label="the env alone (random actions): the ceiling")  # fmt: skip
+                label="the env alone, sharded (random actions): the ceiling")  # fmt: skip
+    ax.axhline(100_000, color="C3", lw=0.8, ls="--", label="target: 100k training steps/s")
     if result["sb3"]:
         ax.axhline(result["sb3"]["steps_per_s"], color="gray", ls=":", label="SB3 PPO, 1 env")
     ax.set_xscale("log", base=2)
