@@ -60,19 +60,20 @@ class PredictedSlotOnly(SecureUAV):
 
     def follow(self, state, uav_pos, dec, params, bs, exo=None):
         plan = eavesdropper.expected_plan(state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs)
-        used = plan.sent.sum() + plan.collected.sum() + plan.rate_gu.sum() + plan.rate_uu.sum()
         zero = jnp.zeros(())
-        return state.ea_pos + 1e-30 * used, zero, zero  # keeps the plan alive; moves nothing
+        # a vanishing dependence on the result keeps XLA from dropping the work; nothing moves
+        return state.ea_pos + 1e-30 * self.work(state, uav_pos, dec, params, plan), zero, zero
+
+    def work(self, state, uav_pos, dec, params, plan):
+        return plan.sent.sum() + plan.collected.sum() + plan.rate_gu.sum() + plan.rate_uu.sum()
 
 
-class OneCandidate(SecureUAV):
+class OneCandidate(PredictedSlotOnly):
     """As ``PredictedSlotOnly`` and the score of one candidate (staying): a grid of size 1."""
 
-    def follow(self, state, uav_pos, dec, params, bs, exo=None):
-        plan = eavesdropper.expected_plan(state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs)
+    def work(self, state, uav_pos, dec, params, plan):
         score = eavesdropper.safe_scores(state.ea_pos[None], state.world, uav_pos, plan, dec, params)[0]
-        zero = jnp.zeros(())
-        return state.ea_pos + 1e-30 * jnp.maximum(score, 0.0), zero, zero
+        return jnp.maximum(score, 0.0)
 
 
 def num_candidates(rings: int, angles: int, refine: bool) -> int:
@@ -98,7 +99,9 @@ def sample_states(env, params, num_envs: int, num_steps: int, every: int, key):
         return out
 
     states, acts = jax.jit(collect)(key)
-    pick = lambda tree: jax.tree.map(lambda a: a[every - 1 :: every].reshape(-1, *a.shape[2:]), tree)  # noqa: E731
+    def pick(tree):  # every ``every``-th slot, [T, N, ...] -> [T / every * N, ...]
+        return jax.tree.map(lambda a: a[every - 1 :: every].reshape(-1, *a.shape[2:]), tree)
+
     return pick(states), pick(acts)
 
 

@@ -396,7 +396,8 @@ def test_best_response_beats_its_own_candidates_and_nearly_matches_a_dense_grid(
         uav = fly(st.uav_pos, dec, params)
         plan = eavesdropper.expected_plan(st.world, st.ea_pos, uav, st.queue, st.buffer, dec, params, bs)
         grid = eavesdropper.clip_to_area(
-            st.ea_pos + params.v_max * params.t_fly * eavesdropper.polar_offsets(1, 8), params
+            st.ea_pos + params.v_max * params.t_fly * eavesdropper.polar_offsets(env.cfg.ea_rings, env.cfg.ea_angles),
+            params,
         )
         picks = jnp.stack([
             eavesdropper.best_response(c, st.world, st.ea_pos, uav, st.queue, st.buffer, dec, params, bs)

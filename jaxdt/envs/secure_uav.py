@@ -160,7 +160,8 @@ class SecureUAV(Environment):
         )
         # Materialise the draws: otherwise XLA fuses the normals' erfinv into the consumers of
         # their transposed [Q, Z, 2] layout (the channel gains), an unvectorised loop that cost
-        # 17% of a step (benchmarks/profile_step.py; 82k -> 99k steps/s on 2 host devices).
+        # 17% of a step (benchmarks/profile_step.py; 84k -> 110k steps/s with it, 1,024 envs on 2
+        # host devices, docs/PERFORMANCE.md).
         return jax.lax.optimization_barrier(exo)
 
     # --- hooks: what the twin replaces by its models -------------------------------------------
