@@ -56,8 +56,11 @@ def make_rollout(env, params, num_envs: int, num_steps: int):
     return jax.jit(rollout)
 
 
-def time_jax(env, params, num_envs: int, num_steps: int, devices, repeats: int = 3) -> float:
-    """Best-of-``repeats`` env steps/s, compile excluded, batch sharded over ``devices``."""
+def time_jax(
+    env, params, num_envs: int, num_steps: int, devices, repeats: int = 3, min_time_s: float = 0.0
+) -> float:
+    """Env steps/s of the best of >= ``repeats`` calls (and >= ``min_time_s`` of calls), compile
+    excluded, batch sharded over ``devices``."""
     mesh = Mesh(np.array(devices), ("batch",))
     shardable = num_envs % len(devices) == 0
     keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
@@ -65,11 +68,12 @@ def time_jax(env, params, num_envs: int, num_steps: int, devices, repeats: int =
     n = num_envs
     fn = make_rollout(env, params, n, num_steps)
     fn(keys).block_until_ready()  # compile
-    best = np.inf
-    for _ in range(repeats):
+    best, spent, calls = np.inf, 0.0, 0
+    while calls < repeats or (spent < min_time_s and calls < 100):
         t = time.perf_counter()
         fn(keys).block_until_ready()
-        best = min(best, time.perf_counter() - t)
+        elapsed = time.perf_counter() - t
+        best, spent, calls = min(best, elapsed), spent + elapsed, calls + 1
     return n * num_steps / best
 
 

@@ -5,7 +5,7 @@
 
 - ``jit(make_train(...))`` with ``PPOConfig.paper`` (4 epochs, 4 minibatches here so that every
   batch size divides) and ``num_steps`` 50, for each ``num_envs``; steps/s is
-  ``total_timesteps / wall time`` of the *second* call (compile excluded), best of ``--repeats``.
+  ``total_timesteps / wall time`` of the *second* call (compile excluded), best of ``--repeats`` calls and at least ``MIN_TIME_S`` (2 s) of calls.
 - Host devices: the process sees 2 XLA CPU devices
   (``--xla_force_host_platform_device_count=2``); ``jax_1device`` runs on one, ``sharded_2devices``
   is the same learner (same global batch) with ``make_train(mesh=...)`` sharding its envs and
@@ -44,6 +44,7 @@ import jaxdt  # noqa: E402
 from jaxdt.rl.ppo import PPOConfig, make_train  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
+MIN_TIME_S = 2.0  # per timed row: best of as many calls as fit (small batches are noisy)
 
 
 def ppo_config(num_envs: int, num_steps: int, num_updates: int) -> PPOConfig:
@@ -55,23 +56,25 @@ def ppo_config(num_envs: int, num_steps: int, num_updates: int) -> PPOConfig:
     )
 
 
-def best_time(fn, args, repeats: int) -> tuple[float, float]:
-    """(compile + first call, best of ``repeats`` later calls) in seconds."""
+def best_time(fn, args, repeats: int, min_time_s: float) -> tuple[float, float]:
+    """(compile + first call, best of the later calls) in seconds: at least ``repeats`` calls and
+    at least ``min_time_s`` of them in all, so that a 0.1 s small-batch call is not one sample."""
     t = time.perf_counter()
     jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t
-    best = np.inf
-    for _ in range(repeats):
+    best, spent, calls = np.inf, 0.0, 0
+    while calls < repeats or (spent < min_time_s and calls < 100):
         t = time.perf_counter()
         jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
+        elapsed = time.perf_counter() - t
+        best, spent, calls = min(best, elapsed), spent + elapsed, calls + 1
     return first, best
 
 
-def time_jax(env, env_params, num_envs, num_steps, num_updates, repeats) -> dict:
+def time_jax(env, env_params, num_envs, num_steps, num_updates, repeats, min_time_s) -> dict:
     cfg = ppo_config(num_envs, num_steps, num_updates)
     train = jax.jit(make_train(cfg, env, env_params))
-    first, best = best_time(train, (jax.random.PRNGKey(0),), repeats)
+    first, best = best_time(train, (jax.random.PRNGKey(0),), repeats, min_time_s)
     steps = cfg.num_updates * cfg.batch_size
     return {
         "num_envs": num_envs,
@@ -84,7 +87,7 @@ def time_jax(env, env_params, num_envs, num_steps, num_updates, repeats) -> dict
     }
 
 
-def time_sharded(env, env_params, num_envs, num_steps, num_updates, repeats):
+def time_sharded(env, env_params, num_envs, num_steps, num_updates, repeats, min_time_s):
     """The same learner (same global batch) with its envs and minibatches sharded over 2 host
     devices: ``make_train(mesh=...)``, gradients all-reduced by XLA."""
     from jaxdt import parallel
@@ -94,7 +97,7 @@ def time_sharded(env, env_params, num_envs, num_steps, num_updates, repeats):
         return None
     cfg = ppo_config(num_envs, num_steps, num_updates)
     train = jax.jit(make_train(cfg, env, env_params, mesh=parallel.make_mesh(devices[:2])))
-    first, best = best_time(train, (jax.random.PRNGKey(0),), repeats)
+    first, best = best_time(train, (jax.random.PRNGKey(0),), repeats, min_time_s)
     steps = cfg.num_updates * cfg.batch_size
     return {"num_envs": num_envs, "env_steps": steps, "compile_and_first_s": first, "run_s": best,
             "steps_per_s": steps / best}  # fmt: skip
@@ -183,24 +186,28 @@ def main(argv=None) -> dict:
     num_envs = args.num_envs or ([4, 16] if args.quick else [16, 64, 256, 1024])
     num_updates = args.num_updates or (1 if args.quick else 2)
     repeats = args.repeats or (1 if args.quick else 2)
+    min_time = 0.0 if args.quick else MIN_TIME_S
     env, env_params = jaxdt.make("SecureUAV-v0")  # the paper's scale: 30 GUs, 3 UAVs
 
     rows, two, env_only = [], [], []
     for n in num_envs:
-        row = time_jax(env, env_params, n, args.num_steps, num_updates, repeats)
+        row = time_jax(env, env_params, n, args.num_steps, num_updates, repeats, min_time)
         print(f"[1 device] num_envs {n:5d}: {row['steps_per_s']:10.0f} steps/s "
               f"(run {row['run_s']:.2f} s, compile+first {row['compile_and_first_s']:.1f} s)",
               flush=True)  # fmt: skip
         rows.append(row)
-        r2 = time_sharded(env, env_params, n, args.num_steps, num_updates, repeats)
+        r2 = time_sharded(env, env_params, n, args.num_steps, num_updates, repeats, min_time)
         if r2:
             print(f"[2 devices, sharded] num_envs {n:5d}: {r2['steps_per_s']:10.0f} steps/s",
                   flush=True)  # fmt: skip
         two.append(r2)
         devices = jax.devices()
-        ceiling = {"num_envs": n, "one_device": env_throughput.time_jax(env, env_params, n, args.num_steps, devices[:1])}
+        one = env_throughput.time_jax(env, env_params, n, args.num_steps, devices[:1], min_time_s=min_time)
+        ceiling = {"num_envs": n, "one_device": one}
         if r2:
-            ceiling["sharded"] = env_throughput.time_jax(env, env_params, n, args.num_steps, devices[:2])
+            ceiling["sharded"] = env_throughput.time_jax(
+                env, env_params, n, args.num_steps, devices[:2], min_time_s=min_time
+            )
         row["share_of_env_ceiling"] = row["steps_per_s"] / ceiling["one_device"]
         if r2:
             r2["share_of_env_ceiling"] = r2["steps_per_s"] / ceiling["sharded"]
@@ -225,7 +232,8 @@ def main(argv=None) -> dict:
         "num_steps": args.num_steps,
         "ppo": {"preset": "PPOConfig.paper", "num_epochs": 4, "num_minibatches": 4},
         "timing": "steps_per_s = total env steps / wall time of a later call (compile "
-        f"excluded), best of {repeats}; includes rollouts, GAE and all gradient steps",
+        f"excluded), best of >= {repeats} calls and >= {min_time} s of calls per row; includes "
+        "rollouts, GAE and all gradient steps",
         "jax_1device": rows,
         "sharded_2devices": two,
         "env_alone": env_only,

@@ -11,9 +11,13 @@ from hypothesis import strategies as st
 
 from jaxdt import spaces
 from jaxdt.rl.distributions import (
+    MASKED_LOGIT,
+    MAX_UNROLLED_CATEGORIES,
     CategoricalHead,
     DictHead,
+    SmallCategorical,
     SquashedGaussianHead,
+    categorical,
     make_distribution_head,
 )
 
@@ -189,3 +193,33 @@ def test_dict_joint_sums_components_and_routes_masks():
     np.testing.assert_allclose(entropy, expected_entropy, rtol=1e-5, atol=1e-5)
     action = jax.tree.map(lambda x: x[0], head.to_action(raw))
     assert bool(space.contains(action))
+
+
+@pytest.mark.parametrize("n", [2, 4, 8])
+def test_small_categorical_equals_distrax_categorical_in_every_method(n):
+    """The unrolled normalisation (SmallCategorical) against distrax's own, masks included."""
+    logits = 3.0 * jax.random.normal(KEY, (64, n))
+    mask = jax.random.bernoulli(jax.random.PRNGKey(1), 0.7, (64, n)).at[:, 0].set(True)
+    dist = categorical(logits, mask)
+    assert isinstance(dist, SmallCategorical)
+    ref = distrax.Categorical(logits=jnp.where(mask, logits, MASKED_LOGIT))
+    values = jax.random.randint(jax.random.PRNGKey(2), (64,), 0, n)
+    np.testing.assert_allclose(dist.logits, ref.logits, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(dist.probs, ref.probs, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(dist.log_prob(values), ref.log_prob(values), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(dist.entropy(), ref.entropy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(dist.mode(), ref.mode())
+    np.testing.assert_array_equal(
+        dist.sample(seed=KEY, sample_shape=3), ref.sample(seed=KEY, sample_shape=3)
+    )
+    np.testing.assert_allclose(dist.kl_divergence(ref), 0.0, atol=1e-5)
+
+    def objective(make, lg):
+        d = make(jnp.where(mask, lg, MASKED_LOGIT))
+        return jnp.sum(d.log_prob(values)) + jnp.sum(d.entropy())
+
+    grad = jax.grad(objective, argnums=1)(SmallCategorical, logits)
+    expected = jax.grad(objective, argnums=1)(lambda lg: distrax.Categorical(logits=lg), logits)
+    assert bool(jnp.all(jnp.isfinite(grad)))
+    np.testing.assert_allclose(grad, expected, rtol=1e-5, atol=1e-5)
+    assert type(categorical(jnp.zeros((3, MAX_UNROLLED_CATEGORIES + 1)))) is distrax.Categorical

@@ -59,9 +59,66 @@ def masked_logits(logits: jax.Array, mask: jax.Array | None) -> jax.Array:
     return jnp.where(mask, logits, MASKED_LOGIT)
 
 
+# Category counts up to this get SmallCategorical's unrolled normalisation.
+MAX_UNROLLED_CATEGORIES = 8
+
+
+def _unrolled_sum(x: jax.Array) -> jax.Array:
+    """x [..., n] -> [...]: the sum over the last axis as n - 1 elementwise adds."""
+    total = x[..., 0]
+    for i in range(1, x.shape[-1]):
+        total = total + x[..., i]
+    return total
+
+
+def _unrolled_log_softmax(logits: jax.Array) -> jax.Array:
+    """``jax.nn.log_softmax(logits, axis=-1)`` [..., n] with the max and the sum unrolled."""
+    shift = logits[..., 0]
+    for i in range(1, logits.shape[-1]):
+        shift = jnp.maximum(shift, logits[..., i])
+    shifted = logits - jax.lax.stop_gradient(shift)[..., None]
+    return shifted - jnp.log(_unrolled_sum(jnp.exp(shifted)))[..., None]
+
+
+class SmallCategorical(distrax.Categorical):
+    """``distrax.Categorical`` over a few categories (``n <= MAX_UNROLLED_CATEGORIES``).
+
+    Why not distrax's own: it normalises the logits with ``jax.nn.log_softmax`` when it is
+    built and again in ``entropy``. Here those are reductions over a trailing axis of 2-4 (the
+    30 GU-association heads of 4 choices, mode, next hop), which XLA's CPU backend runs far below
+    its peak: they were ~15% of a PPO training step on SecureUAV-v0. Unrolling the max and the
+    sum into elementwise ops over the n category slices, and normalising once, makes training
+    ~12% faster (docs/PERFORMANCE.md). Everything else (sampling, ``log_prob``, ``mode``, KL) is
+    distrax's code, run on these normalised logits; tests/test_distributions.py checks every
+    method against ``distrax.Categorical``.
+    """
+
+    def __init__(self, logits: jax.Array):
+        # distrax's checks; its own normalisation is then unused, so jit drops it.
+        super().__init__(logits=logits)
+        self._normalised = _unrolled_log_softmax(jnp.asarray(logits))
+
+    @property
+    def logits(self) -> jax.Array:
+        return self._normalised
+
+    @property
+    def probs(self) -> jax.Array:
+        return jnp.exp(self._normalised)
+
+    def entropy(self) -> jax.Array:
+        log_p = self._normalised
+        p = jnp.exp(log_p)
+        # As distrax: an impossible category (p == 0, e.g. masked) adds exactly 0, never NaN.
+        return -_unrolled_sum(jnp.where(p == 0.0, 0.0, p * log_p))
+
+
 def categorical(logits: jax.Array, mask: jax.Array | None = None) -> distrax.Categorical:
     """A categorical over the last axis of ``logits`` [..., n]; ``mask`` [..., n] bool."""
-    return distrax.Categorical(logits=masked_logits(logits, mask))
+    logits = masked_logits(logits, mask)
+    if logits.shape[-1] <= MAX_UNROLLED_CATEGORIES:
+        return SmallCategorical(logits)
+    return distrax.Categorical(logits=logits)
 
 
 def diag_gaussian(mean: jax.Array, log_std: jax.Array) -> distrax.MultivariateNormalDiag:
