@@ -61,20 +61,30 @@ def time_jax(
 ) -> float:
     """Env steps/s of the best of >= ``repeats`` calls (and >= ``min_time_s`` of calls), compile
     excluded, batch sharded over ``devices``."""
+    return time_jax_and_cores(env, params, num_envs, num_steps, devices, repeats, min_time_s)[0]
+
+
+def time_jax_and_cores(
+    env, params, num_envs: int, num_steps: int, devices, repeats: int = 3, min_time_s: float = 0.0
+) -> tuple[float, float]:
+    """(``time_jax``'s steps/s, cores busy): the process's CPU time over the wall time of the
+    timed calls, all threads counted; 2.0 means both cores of this machine were busy."""
     mesh = Mesh(np.array(devices), ("batch",))
     shardable = num_envs % len(devices) == 0
     keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
-    keys = jax.device_put(keys, NamedSharding(mesh, PartitionSpec("batch")) if shardable else devices[0])
-    n = num_envs
-    fn = make_rollout(env, params, n, num_steps)
+    keys = jax.device_put(
+        keys, NamedSharding(mesh, PartitionSpec("batch")) if shardable else devices[0]
+    )
+    fn = make_rollout(env, params, num_envs, num_steps)
     fn(keys).block_until_ready()  # compile
     best, spent, calls = np.inf, 0.0, 0
+    cpu = time.process_time()
     while calls < repeats or (spent < min_time_s and calls < 100):
         t = time.perf_counter()
         fn(keys).block_until_ready()
         elapsed = time.perf_counter() - t
         best, spent, calls = min(best, elapsed), spent + elapsed, calls + 1
-    return n * num_steps / best
+    return num_envs * num_steps / best, (time.process_time() - cpu) / spent
 
 
 def time_numpy(cfg, num_steps: int) -> float | None:
@@ -115,13 +125,20 @@ def main(argv=None):
     }
 
     print(f"devices: {devices}")
-    res["batch"] = {"sizes": batches, "one_device": [], "sharded": []}
+    # cores busy = process CPU time / wall time (both cores busy = 2.0): one device already keeps
+    # most of them busy at large batches, which bounds what sharding over a second can add.
+    res["batch"] = {"sizes": batches, "one_device": [], "sharded": [],
+                    "cores_busy_one_device": [], "cores_busy_sharded": []}  # fmt: skip
     for b in batches:
-        s1 = time_jax(env, params, b, steps, one)
-        s2 = time_jax(env, params, b, steps, all_devs) if len(all_devs) > 1 and b >= len(all_devs) else s1
+        s1, c1 = time_jax_and_cores(env, params, b, steps, one)
+        shard = len(all_devs) > 1 and b >= len(all_devs)
+        s2, c2 = time_jax_and_cores(env, params, b, steps, all_devs) if shard else (s1, c1)
         res["batch"]["one_device"].append(s1)
         res["batch"]["sharded"].append(s2)
-        print(f"batch {b:6d}: {s1:12,.0f} steps/s on 1 device, {s2:12,.0f} on {len(all_devs)} devices")
+        res["batch"]["cores_busy_one_device"].append(c1)
+        res["batch"]["cores_busy_sharded"].append(c2)
+        print(f"batch {b:6d}: {s1:12,.0f} steps/s on 1 device, {s2:12,.0f} on {len(all_devs)} devices"
+              f" (cores busy {c1:.2f} / {c2:.2f})")  # fmt: skip
     best = max(res["batch"]["sharded"] + res["batch"]["one_device"])
     res["best_steps_per_s"] = best
     res["sharding_speedup_at_largest_batch"] = res["batch"]["sharded"][-1] / res["batch"]["one_device"][-1]

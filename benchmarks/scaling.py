@@ -44,8 +44,9 @@ def train_config(quick: bool):
                          hidden_sizes=(128, 128), anneal_lr=False)  # fmt: skip
 
 
-def time_training(mesh, quick: bool, updates: int) -> float:
-    """Env steps/s of PPO training (rollout + updates), compile excluded, best of 2."""
+def time_training(mesh, quick: bool, updates: int) -> tuple[float, float]:
+    """(env steps/s of PPO training (rollout + updates), compile excluded, best of 2; cores
+    busy: process CPU time over wall time of the timed calls, all threads counted)."""
     import jax
 
     import jaxdt
@@ -57,23 +58,24 @@ def time_training(mesh, quick: bool, updates: int) -> float:
     runner = train.init(jax.random.PRNGKey(0))
     runner, _ = train.run(runner, updates)  # compile + warm-up
     jax.block_until_ready(runner.train.params)
-    best = float("inf")
+    best, spent, cpu = float("inf"), 0.0, time.process_time()
     for _ in range(2):
         t = time.perf_counter()
         runner, m = train.run(runner, updates)
         jax.block_until_ready(m["episode_return"])
-        best = min(best, time.perf_counter() - t)
-    return updates * cfg.batch_size / best
+        best, spent = min(best, time.perf_counter() - t), spent + time.perf_counter() - t
+    return updates * cfg.batch_size / best, (time.process_time() - cpu) / spent
 
 
-def time_env(devices, num_envs: int, steps: int) -> float:
+def time_env(devices, num_envs: int, steps: int) -> tuple[float, float]:
+    """(env steps/s, cores busy), as ``time_training``."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import env_throughput  # the same measurement as benchmarks/env_throughput.py
 
     import jaxdt
 
     env, params = jaxdt.make("SecureUAV-v0")
-    return env_throughput.time_jax(env, params, num_envs, steps, devices, repeats=2)
+    return env_throughput.time_jax_and_cores(env, params, num_envs, steps, devices, repeats=2)
 
 
 def worker(args) -> None:
@@ -81,7 +83,7 @@ def worker(args) -> None:
     from jaxdt import parallel
 
     parallel.initialize(f"127.0.0.1:{args.port}", args.num_processes, args.process_id, heartbeat_timeout_s=60)
-    rate = time_training(parallel.make_mesh(), args.quick, args.updates)
+    rate, _ = time_training(parallel.make_mesh(), args.quick, args.updates)
     if parallel.is_primary():
         print(json.dumps({"train_steps_per_s": rate}), flush=True)
 
@@ -169,13 +171,19 @@ def main(argv=None):
         "command": "python benchmarks/scaling.py" + (" --quick" if args.quick else ""),
     }
     n_env, steps = (256, 20) if args.quick else (4096, 50)
-    e1, e2 = time_env(devices[:1], n_env, steps), time_env(devices[:2], n_env, steps)
-    res["env"] = {"num_envs": n_env, "one_device": e1, "two_devices": e2, "speedup": e2 / e1}
-    print(f"env stepping ({n_env} envs): {e1:,.0f} -> {e2:,.0f} steps/s on 2 devices ({e2 / e1:.2f}x)", flush=True)
-    t1, t2 = time_training(one, args.quick, updates), time_training(two, args.quick, updates)
+    # cores busy (CPU time / wall time): one device already keeps most of the 2 cores busy, which
+    # bounds what a second device can add: at equal work per core-second, 2 / busy_1 at most.
+    (e1, c1), (e2, c2) = time_env(devices[:1], n_env, steps), time_env(devices[:2], n_env, steps)
+    res["env"] = {"num_envs": n_env, "one_device": e1, "two_devices": e2, "speedup": e2 / e1,
+                  "cores_busy": {"one_device": c1, "two_devices": c2}}  # fmt: skip
+    print(f"env stepping ({n_env} envs): {e1:,.0f} -> {e2:,.0f} steps/s on 2 devices ({e2 / e1:.2f}x);"
+          f" cores busy {c1:.2f} -> {c2:.2f}", flush=True)  # fmt: skip
+    (t1, b1), (t2, b2) = time_training(one, args.quick, updates), time_training(two, args.quick, updates)
     cfg = train_config(args.quick)
-    res["train_devices"] = {"num_envs": cfg.num_envs, "one_device": t1, "two_devices": t2, "speedup": t2 / t1}
-    print(f"PPO training ({cfg.num_envs} envs): {t1:,.0f} -> {t2:,.0f} steps/s on 2 devices ({t2 / t1:.2f}x)", flush=True)
+    res["train_devices"] = {"num_envs": cfg.num_envs, "one_device": t1, "two_devices": t2, "speedup": t2 / t1,
+                            "cores_busy": {"one_device": b1, "two_devices": b2}}  # fmt: skip
+    print(f"PPO training ({cfg.num_envs} envs): {t1:,.0f} -> {t2:,.0f} steps/s on 2 devices ({t2 / t1:.2f}x);"
+          f" cores busy {b1:.2f} -> {b2:.2f}", flush=True)  # fmt: skip
     p2 = two_processes(args.quick, updates)
     res["train_processes"] = {"one_process": t1, "two_processes": p2, "speedup": p2 / t1}
     print(f"PPO training, 2 processes x 1 device (gloo): {p2:,.0f} steps/s ({p2 / t1:.2f}x one process)", flush=True)
