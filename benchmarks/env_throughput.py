@@ -64,11 +64,25 @@ def time_jax(
     return time_jax_and_cores(env, params, num_envs, num_steps, devices, repeats, min_time_s)[0]
 
 
+def best_of(call, repeats: int, min_time_s: float = 0.0) -> tuple[float, float]:
+    """Time ``call()`` (which blocks until its result is ready) at least ``repeats`` times and for
+    at least ``min_time_s`` in all (at most 100 calls). -> (best wall time in s, cores busy: the
+    process's CPU time over the wall time of the timed calls, all threads counted; 2.0 means both
+    cores of this machine were busy)."""
+    best, spent, calls = np.inf, 0.0, 0
+    cpu = time.process_time()
+    while calls < repeats or (spent < min_time_s and calls < 100):
+        t = time.perf_counter()
+        call()
+        elapsed = time.perf_counter() - t
+        best, spent, calls = min(best, elapsed), spent + elapsed, calls + 1
+    return best, (time.process_time() - cpu) / spent
+
+
 def time_jax_and_cores(
     env, params, num_envs: int, num_steps: int, devices, repeats: int = 3, min_time_s: float = 0.0
 ) -> tuple[float, float]:
-    """(``time_jax``'s steps/s, cores busy): the process's CPU time over the wall time of the
-    timed calls, all threads counted; 2.0 means both cores of this machine were busy."""
+    """(``time_jax``'s steps/s, cores busy as in ``best_of``)."""
     mesh = Mesh(np.array(devices), ("batch",))
     shardable = num_envs % len(devices) == 0
     keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
@@ -77,14 +91,8 @@ def time_jax_and_cores(
     )
     fn = make_rollout(env, params, num_envs, num_steps)
     fn(keys).block_until_ready()  # compile
-    best, spent, calls = np.inf, 0.0, 0
-    cpu = time.process_time()
-    while calls < repeats or (spent < min_time_s and calls < 100):
-        t = time.perf_counter()
-        fn(keys).block_until_ready()
-        elapsed = time.perf_counter() - t
-        best, spent, calls = min(best, elapsed), spent + elapsed, calls + 1
-    return num_envs * num_steps / best, (time.process_time() - cpu) / spent
+    best, cores = best_of(lambda: fn(keys).block_until_ready(), repeats, min_time_s)
+    return num_envs * num_steps / best, cores
 
 
 def time_numpy(cfg, num_steps: int) -> float | None:

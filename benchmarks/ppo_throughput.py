@@ -5,7 +5,8 @@
 
 - ``jit(make_train(...))`` with ``PPOConfig.paper`` (4 epochs, 4 minibatches here so that every
   batch size divides) and ``num_steps`` 50, for each ``num_envs``; steps/s is
-  ``total_timesteps / wall time`` of the *second* call (compile excluded), best of ``--repeats`` calls and at least ``MIN_TIME_S`` (2 s) of calls.
+  ``total_timesteps / wall time`` of a later call (compile excluded): the best of at least
+  ``--repeats`` calls and at least ``MIN_TIME_S`` (2 s) of calls.
 - Host devices: the process sees 2 XLA CPU devices
   (``--xla_force_host_platform_device_count=2``); ``jax_1device`` runs on one, ``sharded_2devices``
   is the same learner (same global batch) with ``make_train(mesh=...)`` sharding its envs and
@@ -34,7 +35,6 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
-import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -62,12 +62,7 @@ def best_time(fn, args, repeats: int, min_time_s: float) -> tuple[float, float]:
     t = time.perf_counter()
     jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t
-    best, spent, calls = np.inf, 0.0, 0
-    while calls < repeats or (spent < min_time_s and calls < 100):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        elapsed = time.perf_counter() - t
-        best, spent, calls = min(best, elapsed), spent + elapsed, calls + 1
+    best, _ = env_throughput.best_of(lambda: jax.block_until_ready(fn(*args)), repeats, min_time_s)
     return first, best
 
 
@@ -188,6 +183,7 @@ def main(argv=None) -> dict:
     repeats = args.repeats or (1 if args.quick else 2)
     min_time = 0.0 if args.quick else MIN_TIME_S
     env, env_params = jaxdt.make("SecureUAV-v0")  # the paper's scale: 30 GUs, 3 UAVs
+    devices = jax.devices()
 
     rows, two, env_only = [], [], []
     for n in num_envs:
@@ -201,15 +197,13 @@ def main(argv=None) -> dict:
             print(f"[2 devices, sharded] num_envs {n:5d}: {r2['steps_per_s']:10.0f} steps/s",
                   flush=True)  # fmt: skip
         two.append(r2)
-        devices = jax.devices()
         one = env_throughput.time_jax(env, env_params, n, args.num_steps, devices[:1], min_time_s=min_time)
         ceiling = {"num_envs": n, "one_device": one}
+        row["share_of_env_ceiling"] = row["steps_per_s"] / one
         if r2:
             ceiling["sharded"] = env_throughput.time_jax(
                 env, env_params, n, args.num_steps, devices[:2], min_time_s=min_time
             )
-        row["share_of_env_ceiling"] = row["steps_per_s"] / ceiling["one_device"]
-        if r2:
             r2["share_of_env_ceiling"] = r2["steps_per_s"] / ceiling["sharded"]
         env_only.append(ceiling)
         print(f"[env alone]  num_envs {n:5d}: {ceiling['one_device']:10.0f} steps/s on 1 device"

@@ -34,6 +34,7 @@ import time  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(ROOT / "benchmarks"))  # env_throughput: imported lazily (it imports jax)
 
 
 def train_config(quick: bool):
@@ -47,6 +48,7 @@ def train_config(quick: bool):
 def time_training(mesh, quick: bool, updates: int) -> tuple[float, float]:
     """(env steps/s of PPO training (rollout + updates), compile excluded, best of 2; cores
     busy: process CPU time over wall time of the timed calls, all threads counted)."""
+    import env_throughput  # its timing loop (best_of)
     import jax
 
     import jaxdt
@@ -58,18 +60,12 @@ def time_training(mesh, quick: bool, updates: int) -> tuple[float, float]:
     runner = train.init(jax.random.PRNGKey(0))
     runner, _ = train.run(runner, updates)  # compile + warm-up
     jax.block_until_ready(runner.train.params)
-    best, spent, cpu = float("inf"), 0.0, time.process_time()
-    for _ in range(2):
-        t = time.perf_counter()
-        runner, m = train.run(runner, updates)
-        jax.block_until_ready(m["episode_return"])
-        best, spent = min(best, time.perf_counter() - t), spent + time.perf_counter() - t
-    return updates * cfg.batch_size / best, (time.process_time() - cpu) / spent
+    best, cores = env_throughput.best_of(lambda: jax.block_until_ready(train.run(runner, updates)), 2)
+    return updates * cfg.batch_size / best, cores
 
 
 def time_env(devices, num_envs: int, steps: int) -> tuple[float, float]:
     """(env steps/s, cores busy), as ``time_training``."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
     import env_throughput  # the same measurement as benchmarks/env_throughput.py
 
     import jaxdt
