@@ -2,6 +2,10 @@
 
 Every function is pure and works on one environment (vmap adds batch axes). Shapes use
 Q = GUs, Z = LE-UAVs, F = Z + 1 nodes (index 0 = the BS, index f >= 1 = UAV f-1).
+G2U arrays are receiver-major, [Z, Q] (or [R, Q] for R receivers): entry [z, q] is the paper's
+x_{q,z}, R_{q,z}, |h_{q,z}|^2. With the GUs on the minor axis XLA's CPU backend vectorises the
+per-link arithmetic and the sums over GUs; [Q, Z] (3 UAVs minor) ran 3-4x slower per element
+under vmap, and the whole default step 1.2x slower (docs/PERFORMANCE.md).
 Units: metres, seconds, watts, Mbit, Mbit/s. Interpretations of the paper are in docs/MODEL.md
 (cited here as [I-n]).
 """
@@ -75,13 +79,13 @@ def shadowing_db(
 ) -> jax.Array:
     """Log-normal shadowing S_q(l) [dB] of GU q's link to a receiver at l (random Fourier features).
 
-    rx_pos: [R, 2] receiver positions; freqs: [M, 2] (rad/m); coefs: [Q, 2M] (dB). -> [Q, R].
+    rx_pos: [R, 2] receiver positions; freqs: [M, 2] (rad/m); coefs: [Q, 2M] (dB). -> [R, Q].
     S_q(l) = sum_m a_qm cos(w_m.l) + b_qm sin(w_m.l): a Gaussian field whose covariance tends to
     std^2 exp(-|l-l'|^2 / (2 corr^2)) when w ~ N(0, corr^-2 I) and a, b ~ N(0, std^2 / M).
     """
     phase = rx_pos @ freqs.T  # [R, M]
     basis = jnp.concatenate([jnp.cos(phase), jnp.sin(phase)], axis=-1)  # [R, 2M]
-    return coefs @ basis.T
+    return basis @ coefs.T
 
 
 def g2u_gain(
@@ -93,11 +97,11 @@ def g2u_gain(
     ref_gain_db: jax.Array,
     alpha: jax.Array,
 ) -> tuple[jax.Array, jax.Array]:
-    """|h_{q,i}|^2 = beta_{q,i} 10^(S/10) |h~|^2 (3) for receivers i. -> (gain [Q, R], gain_db [Q, R]).
+    """|h_{q,i}|^2 = beta_{q,i} 10^(S/10) |h~|^2 (3) for receivers i. -> (gain [R, Q], gain_db [R, Q]).
 
-    rx_pos: [R, 2]; gu_pos: [Q, 2]; shadow_db, fading: [Q, R].
+    rx_pos: [R, 2]; gu_pos: [Q, 2]; shadow_db, fading: [R, Q].
     """
-    d2 = squared_distance(gu_pos, rx_pos, altitude)
+    d2 = squared_distance(rx_pos, gu_pos, altitude)
     gain_db = large_scale_gain_db(d2, ref_gain_db, alpha) + shadow_db + linear_to_db(
         jnp.maximum(fading, 1e-12)
     )
@@ -122,26 +126,27 @@ def rate_mbps(signal: jax.Array, noise_plus_interference: jax.Array, bandwidth_h
 def gu_uav_rates(
     x: jax.Array, gain: jax.Array, p_gu: jax.Array, noise: jax.Array, bandwidth_hz: jax.Array
 ) -> jax.Array:
-    """R_{q,z} (4) with the co-channel GU interference I_{q,z} (5). -> [Q, Z] Mbit/s.
+    """R_{q,z} (4) with the co-channel GU interference I_{q,z} (5). -> [Z, Q] Mbit/s.
 
-    x: [Q, Z] effective association (0/1; a GU with an empty queue is silent [I-4]);
-    gain: [Q, Z] |h_{q,z}|^2. GUs served by the same UAV share its channel and interfere;
+    x: [Z, Q] effective association (0/1; a GU with an empty queue is silent [I-4]);
+    gain: [Z, Q] |h_{q,z}|^2. GUs served by the same UAV share its channel and interfere;
     different UAVs receive on orthogonal channels, as (5) sums over x_{p,z} of the same z [I-2].
     """
-    rx = x * p_gu * gain  # [Q, Z] power of scheduled GUs at each UAV
-    interference = jnp.sum(rx, axis=0, keepdims=True) - rx  # (5)
+    rx = x * p_gu * gain  # [Z, Q] power of scheduled GUs at each UAV
+    interference = jnp.sum(rx, axis=1, keepdims=True) - rx  # (5)
     return x * rate_mbps(p_gu * gain, noise + interference, bandwidth_hz)
 
 
-def _same_channel(rx: jax.Array, assign: jax.Array) -> jax.Array:
-    """sum_p rx_p [p on the same channel as q], i.e. (rx @ assign) @ assign.T. rx: [..., N];
-    assign: [N, K] one-hot rows or zero. -> [..., N].
+def _same_channel(rx: jax.Array, channels: jax.Array) -> jax.Array:
+    """sum_p rx_p [p on the same channel as q], i.e. (rx @ channels.T) @ channels. rx: [..., N];
+    channels: [K, N], each column one-hot or zero (transmitter n on channel k). -> [..., N].
 
-    The first product as broadcast-and-reduce: under vmap it is a batch of [9, 30] x [30, 3]
-    products, which XLA's CPU dot runs one small matrix at a time. Timed in one process, the
-    whole step is the same within noise with two matmuls or two reductions (docs/PERFORMANCE.md)."""
-    power = jnp.sum(rx[..., :, None] * assign, axis=-2)  # [..., K]
-    return power @ assign.T
+    Both products as broadcast-and-reduce with N (GUs) on the minor axis: under vmap a matmul
+    is a batch of [C, 30] x [30, 3] products, which XLA's CPU dot runs one small matrix at a
+    time (the whole default step: 138k vs 134k steps/s with the second product as a matmul,
+    133k as a gather; docs/PERFORMANCE.md)."""
+    power = jnp.sum(rx[..., None, :] * channels, axis=-1)  # [..., K]
+    return jnp.sum(power[..., :, None] * channels, axis=-2)
 
 
 def eavesdropper_gu_rates(
@@ -156,7 +161,7 @@ def eavesdropper_gu_rates(
 ) -> jax.Array:
     """R_{q,e} (6) with GU interference I_{q,e} and jamming G_{q,e} (7). -> [..., Q] Mbit/s.
 
-    x: [Q, Z] (one-hot rows or zero, by (1)); gain_e: [..., Q] |h_{q,e}|^2; jam: [Z] psi;
+    x: [Z, Q] (one-hot columns or zero, by (1)); gain_e: [..., Q] |h_{q,e}|^2; jam: [Z] psi;
     jam_gain_e: [..., Z] |h_{j,e}|^2 (LoS). Leading axes of the gains are EA positions (the best
     response evaluates many at once, as matrix products).
     I_{q,e}: GUs on the same UAV channel as q, received at the EA-UAV (as (5), receiver e).
@@ -164,7 +169,7 @@ def eavesdropper_gu_rates(
     jams, so j != z is automatic.
     """
     rx = p_gu * gain_e  # [..., Q]
-    scheduled = jnp.sum(x, axis=1)  # [Q], 0/1 by (1)
+    scheduled = jnp.sum(x, axis=0)  # [Q], 0/1 by (1)
     # power on each UAV's channel, back onto its GUs, minus the GU's own signal
     interference = _same_channel(rx, x) - rx * scheduled
     jamming = jnp.sum(jam * p_jam * jam_gain_e, axis=-1, keepdims=True)  # (7)
@@ -202,7 +207,7 @@ def eavesdropper_u2u_rates(
     """
     rx = p_uav * gain_e  # [..., Z]
     sending = jnp.sum(phi, axis=1)  # [Z]
-    interference = _same_channel(rx, phi) - rx * sending
+    interference = _same_channel(rx, phi.T) - rx * sending
     jamming = jnp.sum(jam * p_jam * jam_gain_e, axis=-1, keepdims=True)
     return sending * rate_mbps(rx, noise + interference + jamming, bandwidth_hz)
 
@@ -228,8 +233,8 @@ def total_eavesdropped(leak_gu: jax.Array, leak_uav: jax.Array) -> jax.Array:
 
 
 def gu_collection(queue: jax.Array, x: jax.Array, rates: jax.Array, t_c: jax.Array) -> jax.Array:
-    """Mbit each GU delivers to each UAV: min(W_q, t_c R_{q,z}). queue [Q], x/rates [Q, Z] -> [Q, Z]."""
-    return x * jnp.minimum(queue[:, None], t_c * rates)
+    """Mbit each GU delivers to each UAV: min(W_q, t_c R_{q,z}). queue [Q], x/rates [Z, Q] -> [Z, Q]."""
+    return x * jnp.minimum(queue[None, :], t_c * rates)
 
 
 def gu_queue_update(queue: jax.Array, collected_q: jax.Array, arrivals: jax.Array) -> jax.Array:

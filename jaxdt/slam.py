@@ -378,6 +378,7 @@ def channel_error_db(twin: TwinModel, real_params, key, num: int = 512) -> float
     shadow = g2u_shadowing(world, pts)
     _, true_db = physics.g2u_gain(pts, world.gu_pos, shadow, jnp.ones_like(shadow), real_params.altitude,
                                   real_params.ref_gain_db, real_params.alpha_g2u)  # fmt: skip
+    true_db = true_db.T  # [Q, P], as the twin's map
     pred, _ = models.query_channel(twin.channel, pts)
     return float(jnp.mean(jnp.abs(true_db - pred)))
 
@@ -459,6 +460,7 @@ def twin_fidelity(history: dict, cfg: SlamConfig, slots: int = 200, seed: int = 
     shadow = g2u_shadowing(params.world, pts)
     _, true_db = physics.g2u_gain(pts, params.world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude,
                                   params.ref_gain_db, params.alpha_g2u)  # fmt: skip
+    true_db = true_db.T  # [Q, P], as the twin's map
     pred_db, _ = models.query_channel(twin.channel, pts)
     true_rate = jnp.mean(jax.vmap(lambda t: arrival_rate(params.world, t, params))(
         jnp.arange(env.cfg.episode_length)), axis=0)  # fmt: skip

@@ -51,7 +51,7 @@ def true_gain_db(world, pts, params) -> np.ndarray:
     _, gain_db = physics.g2u_gain(
         pts, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
     )
-    return np.asarray(gain_db).T
+    return np.asarray(gain_db)
 
 
 # --- building twins from the real env's reports --------------------------------------------

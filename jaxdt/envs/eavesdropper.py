@@ -31,8 +31,8 @@ def polar_offsets(rings: int, angles: int) -> jax.Array:
 
 def path_loss_gain(rx_pos: jax.Array, gu_pos: jax.Array, params: EnvParams) -> jax.Array:
     """omega_0 d^-alpha of every GU to receivers rx_pos [R, 2]: the G2U gain without shadowing
-    and with E|h~|^2 = 1, the eavesdropper's model of the channels [I-12]. -> [Q, R]."""
-    d2 = physics.squared_distance(gu_pos, rx_pos, params.altitude)
+    and with E|h~|^2 = 1, the eavesdropper's model of the channels [I-12]. -> [R, Q]."""
+    d2 = physics.squared_distance(rx_pos, gu_pos, params.altitude)
     return physics.db_to_linear(physics.large_scale_gain_db(d2, params.ref_gain_db, params.alpha_g2u))
 
 
@@ -42,7 +42,7 @@ def mean_channels(world: World, uav_pos, ea_pos, params: EnvParams, bs_pos) -> n
     rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
     gain = path_loss_gain(rx, world.gu_pos, params)
     u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_pos)
-    return network.Channels(g2u=gain[:, :-1], g2e=gain[:, -1], u2f=u2f, u2e=u2e)
+    return network.Channels(g2u=gain[:-1], g2e=gain[-1], u2f=u2f, u2e=u2e)
 
 
 def expected_eavesdropping(
@@ -59,7 +59,7 @@ def expected_eavesdropping(
     so they are computed once (``plan``); the candidates are a leading axis of the EA's own
     links, evaluated together as matrix products (no per-candidate loop or vmap).
     """
-    g2e = path_loss_gain(candidates, world.gu_pos, params).T  # [C, Q]
+    g2e = path_loss_gain(candidates, world.gu_pos, params)  # [C, Q]
     u2e = physics.u2u_gain(candidates, uav_pos, 0.0, params.ref_gain_db, params.alpha_u2u)  # [C, Z]
     _, _, leak_gu, leak_uav = network.eavesdropper_side(plan, dec.jam, g2e, u2e, params)
     return physics.total_eavesdropped(leak_gu, leak_uav)

@@ -17,7 +17,8 @@ from jaxdt.envs.actions import Decoded
 
 @struct.dataclass
 class Channels:
-    """Power gains for one slot (linear). g2u [Q, Z], g2e [Q], u2f [Z, F] (col 0 = BS), u2e [Z]."""
+    """Power gains for one slot (linear). g2u [Z, Q] (receiver-major, see physics), g2e [Q],
+    u2f [Z, F] (col 0 = BS), u2e [Z]."""
 
     g2u: jax.Array
     g2e: jax.Array
@@ -64,8 +65,9 @@ def link_gains(uav_pos, ea_pos, params: EnvParams, bs_pos) -> tuple[jax.Array, j
 class LeaderPlan:
     """The LE-UAVs' side of a slot, which does not depend on where the EA-UAV is.
 
-    x [Q, Z] and phi [Z, F]: the links that carry data; rate_gu [Q, Z], rate_uu [Z, F]; collected
-    [Q, Z]; after_collection [Z] D_z + collected; sent, relayed_in [Z].
+    x [Z, Q] and phi [Z, F]: the links that carry data; rate_gu [Z, Q], rate_uu [Z, F]; collected
+    [Z, Q]; after_collection [Z] D_z + collected; sent, relayed_in [Z]. G2U arrays are
+    receiver-major (physics); SlotOutcome gives them in the paper's [Q, Z] order.
     """
 
     x: jax.Array
@@ -79,17 +81,17 @@ class LeaderPlan:
 
 
 def leader_side(queue, buffer, dec: Decoded, g2u, u2f, params: EnvParams) -> LeaderPlan:
-    """Collection (4)-(5) then forwarding (9) of one slot. queue [Q], buffer [Z], g2u [Q, Z], u2f [Z, F].
+    """Collection (4)-(5) then forwarding (9) of one slot. queue [Q], buffer [Z], g2u [Z, Q], u2f [Z, F].
 
     Nodes with nothing to send stay silent and cause no interference [I-4].
     """
     p_gu = physics.dbm_to_watt(params.gu_power_dbm)
     p_uav = physics.dbm_to_watt(params.uav_power_dbm)
     noise = physics.dbm_to_watt(params.noise_dbm)
-    x = dec.x * (queue > 0)[:, None]
+    x = dec.x.T * (queue > 0)[None, :]  # [Z, Q]
     rate_gu = physics.gu_uav_rates(x, g2u, p_gu, noise, params.bandwidth_hz)
     collected = physics.gu_collection(queue, x, rate_gu, params.t_collect)
-    after_collection = buffer + jnp.sum(collected, axis=0)
+    after_collection = buffer + jnp.sum(collected, axis=1)
     phi = dec.phi * (after_collection > 0)[:, None]
     rate_uu = physics.u2u_rates(phi, u2f, p_uav, noise, params.bandwidth_hz)
     sent, relayed_in = physics.uav_forwarding(after_collection, phi, rate_uu, params.t_relay)
@@ -108,7 +110,7 @@ def eavesdropper_side(plan: LeaderPlan, jam, g2e, u2e, params: EnvParams):
     bw = params.bandwidth_hz
     rate_gu_e = physics.eavesdropper_gu_rates(plan.x, g2e, jam, u2e, p_gu, p_jam, noise, bw)
     rate_uu_e = physics.eavesdropper_u2u_rates(plan.phi, u2e, jam, u2e, p_uav, p_jam, noise, bw)
-    leak_gu = physics.leaked(jnp.sum(plan.collected, axis=1), jnp.sum(plan.rate_gu, axis=1), rate_gu_e)
+    leak_gu = physics.leaked(jnp.sum(plan.collected, axis=0), jnp.sum(plan.rate_gu, axis=0), rate_gu_e)
     leak_uav = physics.leaked(plan.sent, jnp.sum(plan.rate_uu, axis=1), rate_uu_e)
     return rate_gu_e, rate_uu_e, leak_gu, leak_uav
 
@@ -131,15 +133,15 @@ def run_slot(
     new_buffer, dropped = physics.uav_buffer_update(
         plan.after_collection, plan.sent, plan.relayed_in, params.uav_buffer_mbit
     )
-    new_queue = physics.gu_queue_update(queue, jnp.sum(plan.collected, axis=1), arrivals)
+    new_queue = physics.gu_queue_update(queue, jnp.sum(plan.collected, axis=0), arrivals)
     u = physics.bs_throughput(plan.phi, plan.sent)
     e = physics.total_eavesdropped(leak_gu, leak_uav)
     return SlotOutcome(
-        rate_gu=plan.rate_gu,
+        rate_gu=plan.rate_gu.T,  # the paper's [Q, Z]
         rate_gu_e=rate_gu_e,
         rate_uu=plan.rate_uu,
         rate_uu_e=rate_uu_e,
-        collected=plan.collected,
+        collected=plan.collected.T,
         sent=plan.sent,
         relayed_in=plan.relayed_in,
         leak_gu=leak_gu,

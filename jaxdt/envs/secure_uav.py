@@ -175,7 +175,7 @@ class SecureUAV(Environment):
         _, g2u_db = physics.g2u_gain(
             uav_pos, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
         )
-        return g2u_db
+        return g2u_db.T
 
     def arrival_rate(self, state: EnvState, params: EnvParams) -> jax.Array:
         """lambda_q(t) [Q], mean packets per slot (the twin: its demand posterior)."""
@@ -194,13 +194,13 @@ class SecureUAV(Environment):
                 physics.rician_power(exo.fading_ea, params.rician_k_db)[:, None],
             ],
             axis=1,
-        )
+        ).T  # [R, Q]: the channels are receiver-major (physics)
         gain, gain_db = physics.g2u_gain(
             rx, state.world.gu_pos, shadow, fading, params.altitude, params.ref_gain_db, params.alpha_g2u
         )
         u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_position(params))
-        ch = network.Channels(g2u=gain[:, :-1], g2e=gain[:, -1], u2f=u2f, u2e=u2e)
-        return ch, gain_db[:, :-1], jnp.zeros(())
+        ch = network.Channels(g2u=gain[:-1], g2e=gain[-1], u2f=u2f, u2e=u2e)
+        return ch, gain_db[:-1].T, jnp.zeros(())
 
     def step_env(self, key: jax.Array, state: EnvState, action: dict, params: EnvParams):
         exo = self.sample_exogenous(key, state, params)

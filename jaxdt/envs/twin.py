@@ -93,7 +93,7 @@ class TwinUAV(SecureUAV):
             gain_db = gain_db + sd * normals
         gain = physics.db_to_linear(gain_db)
         u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_position(params))
-        ch = network.Channels(g2u=gain[:, :-1], g2e=gain[:, -1], u2f=u2f, u2e=u2e)
+        ch = network.Channels(g2u=gain[:, :-1].T, g2e=gain[:, -1], u2f=u2f, u2e=u2e)
         # mismatch where the UAVs measure: mean over the LE-UAVs of the channel GP's variance
         return ch, gain_db[:, :-1], params.twin.channel_weight * jnp.mean(var[:-1])
 

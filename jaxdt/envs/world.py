@@ -65,8 +65,8 @@ def hotspot_centres(world: World, time: jax.Array, params: EnvParams) -> jax.Arr
 def arrival_rate(world: World, time: jax.Array, params: EnvParams) -> jax.Array:
     """lambda_q(t): mean packets per slot at each GU = base + peak * sum_h exp(-|k_q - c_h|^2/2r^2). -> [Q]."""
     c = hotspot_centres(world, time, params)
-    d2 = physics.planar_squared_distance(world.gu_pos, c)
-    bump = jnp.sum(jnp.exp(-0.5 * d2 / params.hotspot_radius_m**2), axis=-1)
+    d2 = physics.planar_squared_distance(c, world.gu_pos)  # [H, Q]: GUs minor, as in physics
+    bump = jnp.sum(jnp.exp(-0.5 * d2 / params.hotspot_radius_m**2), axis=0)
     return params.base_rate + params.hotspot_rate * bump
 
 
@@ -102,5 +102,5 @@ def sample_arrivals(key: jax.Array, rate: jax.Array, params: EnvParams, max_coun
 
 
 def g2u_shadowing(world: World, rx_pos: jax.Array) -> jax.Array:
-    """Shadowing (dB) of every GU's link to receivers at rx_pos [R, 2]. -> [Q, R]."""
+    """Shadowing (dB) of every GU's link to receivers at rx_pos [R, 2]. -> [R, Q]."""
     return physics.shadowing_db(rx_pos, world.shadow_freqs, world.shadow_coefs)
