@@ -86,16 +86,17 @@ class TwinUAV(SecureUAV):
 
     def channels(self, state: EnvState, uav_pos, ea_pos, exo: Exogenous, params: EnvParams):
         rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
-        gain_db, var = models.query_channel(params.twin.channel, rx)  # [Q, Z+1], [Z+1]
+        gain_db, var = models.query_channel(params.twin.channel, rx)  # [Q, R], [R]
+        gain_db = gain_db.T  # receiver-major [R, Q], as physics (the map's own layout: no copy)
         if self.sample_posterior:
-            normals = jnp.concatenate([exo.fading_uav[..., 0], exo.fading_ea[:, :1]], axis=1)  # [Q, Z+1]
-            sd = jnp.sqrt(var)[None, :] * params.twin.channel.y_std[:, None]
+            normals = jnp.concatenate([exo.fading_uav[..., 0], exo.fading_ea[:, :1]], axis=1).T  # [R, Q]
+            sd = jnp.sqrt(var)[:, None] * params.twin.channel.y_std[None, :]
             gain_db = gain_db + sd * normals
         gain = physics.db_to_linear(gain_db)
         u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_position(params))
-        ch = network.Channels(g2u=gain[:, :-1].T, g2e=gain[:, -1], u2f=u2f, u2e=u2e)
+        ch = network.Channels(g2u=gain[:-1], g2e=gain[-1], u2f=u2f, u2e=u2e)
         # mismatch where the UAVs measure: mean over the LE-UAVs of the channel GP's variance
-        return ch, gain_db[:, :-1], params.twin.channel_weight * jnp.mean(var[:-1])
+        return ch, gain_db[:-1].T, params.twin.channel_weight * jnp.mean(var[:-1])
 
     def sample_exogenous(self, key: jax.Array, state: EnvState, params: EnvParams) -> Exogenous:
         if not self.sample_posterior:
