@@ -163,7 +163,7 @@ def eavesdropper_gu_rates(
 
     x: [Z, Q] (one-hot columns or zero, by (1)); gain_e: [..., Q] |h_{q,e}|^2; jam: [Z] psi;
     jam_gain_e: [..., Z] |h_{j,e}|^2 (LoS). Leading axes of the gains are EA positions (the best
-    response evaluates many at once, as matrix products).
+    response evaluates many at once, as one batched array op).
     I_{q,e}: GUs on the same UAV channel as q, received at the EA-UAV (as (5), receiver e).
     G_{q,e} = sum_{j != z} psi_j p_j |h_{j,e}|^2: jammers are broadband and a serving UAV never
     jams, so j != z is automatic.

@@ -57,7 +57,7 @@ def expected_eavesdropping(
 
     The LE-side quantities (what is sent, at which rate) do not depend on where the EA-UAV is,
     so they are computed once (``plan``); the candidates are a leading axis of the EA's own
-    links, evaluated together as matrix products (no per-candidate loop or vmap).
+    links, evaluated together as batched array ops (no per-candidate loop or vmap).
     """
     g2e = path_loss_gain(candidates, world.gu_pos, params)  # [C, Q]
     u2e = physics.u2u_gain(candidates, uav_pos, 0.0, params.ref_gain_db, params.alpha_u2u)  # [C, Z]
