@@ -370,15 +370,10 @@ def _comparable(cfg) -> str:
 
 def channel_error_db(twin: TwinModel, real_params, key, num: int = 512) -> float:
     """Mean |true - twin| (dB) of the channel map over uniform points (fading-free truth)."""
-    from jaxdt import physics
-    from jaxdt.envs.world import g2u_shadowing
+    from jaxdt.envs.world import fading_free_gain_db
 
-    world = real_params.world
     pts = jax.random.uniform(key, (num, 2)) * real_params.area_size
-    shadow = g2u_shadowing(world, pts)
-    _, true_db = physics.g2u_gain(pts, world.gu_pos, shadow, jnp.ones_like(shadow), real_params.altitude,
-                                  real_params.ref_gain_db, real_params.alpha_g2u)  # fmt: skip
-    true_db = true_db.T  # [Q, P], as the twin's map
+    true_db = fading_free_gain_db(real_params.world, pts, real_params).T  # [Q, P], as the twin's map
     pred, _ = models.query_channel(twin.channel, pts)
     return float(jnp.mean(jnp.abs(true_db - pred)))
 
@@ -449,18 +444,14 @@ def twin_fidelity(history: dict, cfg: SlamConfig, slots: int = 200, seed: int = 
     * secure throughput: the same policy deployed for ``slots`` slots in the real env and in the
       twin (same key) -> both means and their relative gap.
     """
-    from jaxdt import physics
-    from jaxdt.envs.world import arrival_rate, g2u_shadowing
+    from jaxdt.envs.world import arrival_rate, fading_free_gain_db
     from jaxdt.experiments import common
 
     env, params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
     twin = history["twin"]
     key = jax.random.PRNGKey(seed)
     pts = jax.random.uniform(key, (1024, 2)) * params.area_size
-    shadow = g2u_shadowing(params.world, pts)
-    _, true_db = physics.g2u_gain(pts, params.world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude,
-                                  params.ref_gain_db, params.alpha_g2u)  # fmt: skip
-    true_db = true_db.T  # [Q, P], as the twin's map
+    true_db = fading_free_gain_db(params.world, pts, params).T  # [Q, P], as the twin's map
     pred_db, _ = models.query_channel(twin.channel, pts)
     true_rate = jnp.mean(jax.vmap(lambda t: arrival_rate(params.world, t, params))(
         jnp.arange(env.cfg.episode_length)), axis=0)  # fmt: skip

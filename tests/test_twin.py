@@ -20,11 +20,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import jaxdt
-from jaxdt import physics
 from jaxdt.envs import eavesdropper
 from jaxdt.envs.secure_uav import INFO_KEYS
 from jaxdt.envs.twin import TwinModel, TwinUAV
-from jaxdt.envs.world import g2u_shadowing, sample_world
+from jaxdt.envs.world import fading_free_gain_db, sample_world
 from jaxdt.twin import buffer as fusion
 from jaxdt.twin import dnn, gpr, models
 
@@ -46,12 +45,7 @@ def real():
 
 def true_gain_db(world, pts, params) -> np.ndarray:
     """The fading-free G2U gain (dB) of every GU at receivers pts [R, 2]. -> [R, Q]."""
-    pts = jnp.asarray(pts, jnp.float32)
-    shadow = g2u_shadowing(world, pts)
-    _, gain_db = physics.g2u_gain(
-        pts, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
-    )
-    return np.asarray(gain_db)
+    return np.asarray(fading_free_gain_db(world, jnp.asarray(pts, jnp.float32), params))
 
 
 # --- building twins from the real env's reports --------------------------------------------

@@ -20,6 +20,7 @@ from jaxdt.envs.environment import Environment
 from jaxdt.envs.world import (
     World,
     arrival_rate,
+    fading_free_gain_db,
     fixed_world,
     g2u_shadowing,
     max_arrivals,
@@ -171,11 +172,7 @@ class SecureUAV(Environment):
 
     def initial_gains_db(self, world: World, uav_pos, params: EnvParams) -> jax.Array:
         """G2U gains (dB) [Q, Z] the UAVs measure at take-off (fading-free)."""
-        shadow = g2u_shadowing(world, uav_pos)
-        _, g2u_db = physics.g2u_gain(
-            uav_pos, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
-        )
-        return g2u_db.T
+        return fading_free_gain_db(world, uav_pos, params).T
 
     def arrival_rate(self, state: EnvState, params: EnvParams) -> jax.Array:
         """lambda_q(t) [Q], mean packets per slot (the twin: its demand posterior)."""
@@ -188,13 +185,13 @@ class SecureUAV(Environment):
         """
         rx = jnp.concatenate([uav_pos, ea_pos[None, :]], axis=0)
         shadow = g2u_shadowing(state.world, rx)
-        fading = jnp.concatenate(
+        fading = jnp.concatenate(  # [R, Q]: the channels are receiver-major (physics)
             [
-                physics.rician_power(exo.fading_uav, params.rician_k_db),
-                physics.rician_power(exo.fading_ea, params.rician_k_db)[:, None],
+                physics.rician_power(exo.fading_uav, params.rician_k_db).T,
+                physics.rician_power(exo.fading_ea, params.rician_k_db)[None, :],
             ],
-            axis=1,
-        ).T  # [R, Q]: the channels are receiver-major (physics)
+            axis=0,
+        )
         gain, gain_db = physics.g2u_gain(
             rx, state.world.gu_pos, shadow, fading, params.altitude, params.ref_gain_db, params.alpha_g2u
         )

@@ -104,3 +104,14 @@ def sample_arrivals(key: jax.Array, rate: jax.Array, params: EnvParams, max_coun
 def g2u_shadowing(world: World, rx_pos: jax.Array) -> jax.Array:
     """Shadowing (dB) of every GU's link to receivers at rx_pos [R, 2]. -> [R, Q]."""
     return physics.shadowing_db(rx_pos, world.shadow_freqs, world.shadow_coefs)
+
+
+def fading_free_gain_db(world: World, rx_pos: jax.Array, params: EnvParams) -> jax.Array:
+    """The true G2U gain (dB) without small-scale fading, path loss + shadowing (3), of every GU
+    at receivers rx_pos [R, 2]: what the UAVs measure at take-off and what the twin's channel
+    map estimates. -> [R, Q]."""
+    shadow = g2u_shadowing(world, rx_pos)
+    _, gain_db = physics.g2u_gain(
+        rx_pos, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
+    )
+    return gain_db
