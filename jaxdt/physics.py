@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 LN10_OVER_10 = jnp.log(10.0) / 10.0
+LN2 = jnp.log(2.0)
 
 
 def db_to_linear(x_db: jax.Array) -> jax.Array:
@@ -58,6 +59,15 @@ def large_scale_gain_db(d2: jax.Array, ref_gain_db: jax.Array, alpha: jax.Array)
     Written as omega_0[dB] - 10 alpha/2 log10(d^2): XLA's CPU pow is ~10x slower than log.
     """
     return ref_gain_db - 0.5 * alpha * linear_to_db(d2)
+
+
+def large_scale_gain(d2: jax.Array, ref_gain_db: jax.Array, alpha: jax.Array) -> jax.Array:
+    """beta = omega_0 d^-alpha (3), linear, from the squared distance: exp(ln omega_0 - alpha/2 ln d^2).
+
+    The same law as ``large_scale_gain_db`` without the round trip through dB: one multiply-add
+    between the log and the exp (the best response's candidates: 1.16x faster).
+    """
+    return jnp.exp(ref_gain_db * LN10_OVER_10 - 0.5 * alpha * jnp.log(d2))
 
 
 def rician_power(normals: jax.Array, k_db: jax.Array) -> jax.Array:
@@ -117,7 +127,9 @@ def u2u_gain(
 
 def rate_mbps(signal: jax.Array, noise_plus_interference: jax.Array, bandwidth_hz: jax.Array) -> jax.Array:
     """B log2(1 + SINR) in Mbit/s; the paper's log(.) is read as Shannon's log2 [I-1]."""
-    return bandwidth_hz * 1e-6 * jnp.log2(1.0 + signal / noise_plus_interference)
+    # log1p / ln 2 rather than log2(1 + .): XLA's CPU backend has no fused log2 (its YNN
+    # fusions split it into a pass of its own); the best response's candidates ran 1.35x faster
+    return (bandwidth_hz * 1e-6 / LN2) * jnp.log1p(signal / noise_plus_interference)
 
 
 # --- collection sub-slot: (4)-(7) ---------------------------------------------------------------
@@ -149,31 +161,36 @@ def _same_channel(rx: jax.Array, channels: jax.Array) -> jax.Array:
     return jnp.sum(power[..., :, None] * channels, axis=-2)
 
 
+def jamming_at_eavesdropper(jam: jax.Array, gain_e: jax.Array, p_jam: jax.Array) -> jax.Array:
+    """G_e = sum_j psi_j p_j |h_{j,e}|^2 (7), the jamming power at EA positions. -> [...] W.
+
+    jam: [Z] psi; gain_e: [Z, ...] |h_{j,e}|^2 (LoS), trailing axes = EA positions. Jammers are
+    broadband, so (7) and its U2U counterpart in (10) are the same sum; the j != z of (7) is
+    automatic (a serving or sending UAV never jams, (1)).
+    """
+    return jnp.sum((jam * p_jam).reshape(jam.shape + (1,) * (gain_e.ndim - 1)) * gain_e, axis=0)
+
+
 def eavesdropper_gu_rates(
     x: jax.Array,
     gain_e: jax.Array,
-    jam: jax.Array,
-    jam_gain_e: jax.Array,
+    jamming: jax.Array,
     p_gu: jax.Array,
-    p_jam: jax.Array,
     noise: jax.Array,
     bandwidth_hz: jax.Array,
 ) -> jax.Array:
     """R_{q,e} (6) with GU interference I_{q,e} and jamming G_{q,e} (7). -> [..., Q] Mbit/s.
 
-    x: [Z, Q] (one-hot columns or zero, by (1)); gain_e: [..., Q] |h_{q,e}|^2; jam: [Z] psi;
-    jam_gain_e: [..., Z] |h_{j,e}|^2 (LoS). Leading axes of the gains are EA positions (the best
-    response evaluates many at once, as one batched array op).
+    x: [Z, Q] (one-hot columns or zero, by (1)); gain_e: [..., Q] |h_{q,e}|^2; jamming: [...]
+    ``jamming_at_eavesdropper``. Leading axes are EA positions (the best response evaluates many
+    at once, as one batched array op, GUs on the minor axis).
     I_{q,e}: GUs on the same UAV channel as q, received at the EA-UAV (as (5), receiver e).
-    G_{q,e} = sum_{j != z} psi_j p_j |h_{j,e}|^2: jammers are broadband and a serving UAV never
-    jams, so j != z is automatic.
     """
     rx = p_gu * gain_e  # [..., Q]
     scheduled = jnp.sum(x, axis=0)  # [Q], 0/1 by (1)
     # power on each UAV's channel, back onto its GUs, minus the GU's own signal
     interference = _same_channel(rx, x) - rx * scheduled
-    jamming = jnp.sum(jam * p_jam * jam_gain_e, axis=-1, keepdims=True)  # (7)
-    return scheduled * rate_mbps(rx, noise + interference + jamming, bandwidth_hz)
+    return scheduled * rate_mbps(rx, noise + interference + jamming[..., None], bandwidth_hz)
 
 
 # --- forwarding sub-slot: (9)-(10) -----------------------------------------------------------------
@@ -194,39 +211,42 @@ def u2u_rates(
 def eavesdropper_u2u_rates(
     phi: jax.Array,
     gain_e: jax.Array,
-    jam: jax.Array,
-    jam_gain_e: jax.Array,
+    jamming: jax.Array,
     p_uav: jax.Array,
-    p_jam: jax.Array,
     noise: jax.Array,
     bandwidth_hz: jax.Array,
 ) -> jax.Array:
-    """S_{z,e} (10): I_{z,e} from UAVs on the same receiver's channel, G_{z,e} as (7). -> [..., Z].
+    """S_{z,e} (10): I_{z,e} from UAVs on the same receiver's channel, G_{z,e} as (7). -> [Z, ...].
 
-    phi: [Z, F] (one-hot rows or zero, by (1)); gain_e, jam_gain_e: [..., Z] (LoS); jam: [Z].
+    phi: [Z, F] (one-hot rows or zero, by (1)); gain_e: [Z, ...] |h_{z,e}|^2 (LoS); jamming: [...]
+    ``jamming_at_eavesdropper``. Trailing axes are EA positions: with the 3 UAVs leading, the
+    best response's candidates are the minor (vectorised) axis; [C, Z] ran the U2U part 2x slower.
     """
-    rx = p_uav * gain_e  # [..., Z]
-    sending = jnp.sum(phi, axis=1)  # [Z]
-    interference = _same_channel(rx, phi.T) - rx * sending
-    jamming = jnp.sum(jam * p_jam * jam_gain_e, axis=-1, keepdims=True)
-    return sending * rate_mbps(rx, noise + interference + jamming, bandwidth_hz)
+    tail = (1,) * (gain_e.ndim - 1)
+    rx = p_uav * gain_e  # [Z, ...]
+    sending = jnp.sum(phi, axis=1).reshape(phi.shape[:1] + tail)  # [Z, 1...]
+    links = phi.reshape(phi.shape + tail)  # [Z, F, 1...]
+    power = jnp.sum(links * rx[:, None], axis=0)  # [F, ...] power arriving for each receiver f
+    interference = jnp.sum(links * power[None], axis=1) - rx * sending  # (10): same f, not z
+    return sending * rate_mbps(rx, noise + interference + jamming[None], bandwidth_hz)
 
 
 def leaked(sent: jax.Array, link_rate: jax.Array, eve_rate: jax.Array) -> jax.Array:
     """Mbit intercepted while `sent` Mbit crossed a link of rate `link_rate`: tau * min(R_e, R).
 
     The transmission lasts tau = sent / R; the eavesdropper learns R_e bits/s of it, never more
-    than was sent [I-5]. Used for both terms of (11).
+    than was sent [I-5]. Used for both terms of (11). sent, link_rate broadcast against eve_rate
+    (extra axes = EA positions): tau is computed once per link, not per EA position.
     """
-    safe = jnp.where(link_rate > 0, link_rate, 1.0)
-    return jnp.where(link_rate > 0, sent * jnp.minimum(eve_rate / safe, 1.0), 0.0)
+    tau = jnp.where(link_rate > 0, sent / jnp.where(link_rate > 0, link_rate, 1.0), 0.0)
+    return jnp.minimum(eve_rate * tau, sent)
 
 
 def total_eavesdropped(leak_gu: jax.Array, leak_uav: jax.Array) -> jax.Array:
     """E(t) (11) = sum_q t_c R_{q,e} + sum_z t_r S_{z,e}, in bits actually intercepted [I-5, I-6].
 
-    leak_gu: [..., Q], leak_uav: [..., Z] -> [...]."""
-    return jnp.sum(leak_gu, axis=-1) + jnp.sum(leak_uav, axis=-1)
+    leak_gu: [..., Q], leak_uav: [Z, ...] (EA positions leading and trailing, as the rates) -> [...]."""
+    return jnp.sum(leak_gu, axis=-1) + jnp.sum(leak_uav, axis=0)
 
 
 # --- queues and buffers: (12)-(13) -----------------------------------------------------------------

@@ -97,6 +97,32 @@ def test_truncation_after_T_slots_and_branch_free_auto_reset():
     assert info["final_observation"].shape == obs.shape
 
 
+@pytest.mark.parametrize("times", [(0, 1, 2, 3), (0, 4, 2, 4), (4, 4, 4, 4)])
+def test_batched_auto_reset_equals_stepping_each_env_alone(times):
+    """Under vmap the resets are computed only when some env is done (a custom batching rule):
+    nobody done, some done (desynchronised episodes), everyone done; and nested vmaps."""
+    c = compiled(**SMALL)
+    env, params = c["env"], c["params"]
+    keys = jax.random.split(jax.random.PRNGKey(2), 4)
+    _, state = jax.vmap(env.reset, (0, None))(keys, params)
+    state = state.replace(time=jnp.asarray(times, jnp.int32))  # T = 5: time 4 truncates now
+    actions_ = jax.vmap(c["sample"])(jax.random.split(jax.random.PRNGKey(3), 4))
+    step_keys = jax.random.split(jax.random.PRNGKey(4), 4)
+    batched = jax.jit(jax.vmap(env.step, (0, 0, 0, None)))(step_keys, state, actions_, params)
+    nested = jax.jit(jax.vmap(jax.vmap(env.step, (0, 0, 0, None)), (0, 0, 0, None)))(
+        *jax.tree.map(lambda x: x.reshape(2, 2, *x.shape[1:]), (step_keys, state, actions_)), params
+    )
+    nested = jax.tree.map(lambda x: x.reshape(4, *x.shape[2:]), nested)
+    for i in range(4):
+        pick = lambda x, i=i: x[i]  # noqa: E731
+        alone = c["step"](step_keys[i], jax.tree.map(pick, state), jax.tree.map(pick, actions_), params)
+        assert bool(alone[4]) == (times[i] == 4)
+        for out in (batched, nested):
+            for a, b in zip(jax.tree.leaves(jax.tree.map(pick, out)), jax.tree.leaves(alone)):
+                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    assert [int(t) for t in batched[1].time] == [t + 1 if t < 4 else 0 for t in times]
+
+
 def test_gymnax_log_wrapper_runs_on_it():
     from gymnax.wrappers import LogWrapper
 

@@ -33,7 +33,7 @@ def path_loss_gain(rx_pos: jax.Array, gu_pos: jax.Array, params: EnvParams) -> j
     """omega_0 d^-alpha of every GU to receivers rx_pos [R, 2]: the G2U gain without shadowing
     and with E|h~|^2 = 1, the eavesdropper's model of the channels [I-12]. -> [R, Q]."""
     d2 = physics.squared_distance(rx_pos, gu_pos, params.altitude)
-    return physics.db_to_linear(physics.large_scale_gain_db(d2, params.ref_gain_db, params.alpha_g2u))
+    return physics.large_scale_gain(d2, params.ref_gain_db, params.alpha_g2u)
 
 
 def mean_channels(world: World, uav_pos, ea_pos, params: EnvParams, bs_pos) -> network.Channels:
@@ -60,7 +60,7 @@ def expected_eavesdropping(
     links, evaluated together as batched array ops (no per-candidate loop or vmap).
     """
     g2e = path_loss_gain(candidates, world.gu_pos, params)  # [C, Q]
-    u2e = physics.u2u_gain(candidates, uav_pos, 0.0, params.ref_gain_db, params.alpha_u2u)  # [C, Z]
+    u2e = physics.u2u_gain(uav_pos, candidates, 0.0, params.ref_gain_db, params.alpha_u2u)  # [Z, C]
     _, _, leak_gu, leak_uav = network.eavesdropper_side(plan, dec.jam, g2e, u2e, params)
     return physics.total_eavesdropped(leak_gu, leak_uav)
 
@@ -81,9 +81,9 @@ def safe_scores(candidates, world: World, uav_pos, plan: network.LeaderPlan, dec
     So a candidate that breaks (2a) loses to any that keeps it, and unsafe ones still rank
     among themselves by how few LE-UAVs they crowd."""
     e = expected_eavesdropping(candidates, world, uav_pos, plan, dec, params)
-    near = physics.planar_squared_distance(candidates, uav_pos) < params.d_min**2
-    near = near & (params.uav_mask[None, :] > 0)  # padded UAVs: never
-    return e - 1e9 * jnp.sum(near, axis=1)
+    near = physics.planar_squared_distance(uav_pos, candidates) < params.d_min**2  # [Z, C]
+    near = near & (params.uav_mask[:, None] > 0)  # padded UAVs: never
+    return e - 1e9 * jnp.sum(near, axis=0)
 
 
 def best_response(

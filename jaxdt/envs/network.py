@@ -101,17 +101,21 @@ def leader_side(queue, buffer, dec: Decoded, g2u, u2f, params: EnvParams) -> Lea
 def eavesdropper_side(plan: LeaderPlan, jam, g2e, u2e, params: EnvParams):
     """R_{q,e} (6)-(7), S_{z,e} (10) and the leaked Mbit [I-5] of a plan.
 
-    g2e: [..., Q], u2e: [..., Z]; leading axes = EA positions. -> (R_e, S_e, leak_gu, leak_uav).
+    g2e: [..., Q] (EA positions leading), u2e: [Z, ...] (EA positions trailing): each with its
+    long axis minor. -> (R_e [..., Q], S_e [Z, ...], leak_gu [..., Q], leak_uav [Z, ...]).
     """
     p_gu = physics.dbm_to_watt(params.gu_power_dbm)
     p_uav = physics.dbm_to_watt(params.uav_power_dbm)
     p_jam = physics.dbm_to_watt(params.jamming_power_dbm)
     noise = physics.dbm_to_watt(params.noise_dbm)
     bw = params.bandwidth_hz
-    rate_gu_e = physics.eavesdropper_gu_rates(plan.x, g2e, jam, u2e, p_gu, p_jam, noise, bw)
-    rate_uu_e = physics.eavesdropper_u2u_rates(plan.phi, u2e, jam, u2e, p_uav, p_jam, noise, bw)
+    jamming = physics.jamming_at_eavesdropper(jam, u2e, p_jam)
+    rate_gu_e = physics.eavesdropper_gu_rates(plan.x, g2e, jamming, p_gu, noise, bw)
+    rate_uu_e = physics.eavesdropper_u2u_rates(plan.phi, u2e, jamming, p_uav, noise, bw)
     leak_gu = physics.leaked(jnp.sum(plan.collected, axis=0), jnp.sum(plan.rate_gu, axis=0), rate_gu_e)
-    leak_uav = physics.leaked(plan.sent, jnp.sum(plan.rate_uu, axis=1), rate_uu_e)
+    tail = (1,) * (u2e.ndim - 1)
+    link = jnp.sum(plan.rate_uu, axis=1)
+    leak_uav = physics.leaked(plan.sent.reshape(plan.sent.shape + tail), link.reshape(link.shape + tail), rate_uu_e)
     return rate_gu_e, rate_uu_e, leak_gu, leak_uav
 
 

@@ -152,18 +152,20 @@ class SecureUAV(Environment):
 
     # --- step ------------------------------------------------------------------------------------
     def sample_exogenous(self, key: jax.Array, state: EnvState, params: EnvParams) -> Exogenous:
-        k_f, k_e, k_a = jax.random.split(key, 3)
+        k_f, k_a = jax.random.split(key)
         q, z = self.cfg.num_gus, self.cfg.num_uavs
-        exo = Exogenous(
-            fading_uav=uav_fading_normals(k_f, q, z),
-            fading_ea=rng.normal(k_e, (q, 2)),
-            arrivals=sample_arrivals(k_a, self.arrival_rate(state, params), params, max_arrivals(self.cfg)),
-        )
-        # Materialise the draws: otherwise XLA fuses the normals' erfinv into the consumers of
+        arrivals = sample_arrivals(k_a, self.arrival_rate(state, params), params, max_arrivals(self.cfg))
+        # Materialise the draws: otherwise XLA fuses the normals' transform into the consumers of
         # their transposed [Q, Z, 2] layout (the channel gains), an unvectorised loop that cost
         # 17% of a step (benchmarks/profile_step.py; 84k -> 110k steps/s with it, 1,024 envs on 2
-        # host devices, docs/PERFORMANCE.md).
-        return jax.lax.optimization_barrier(exo)
+        # host devices, docs/PERFORMANCE.md). Materialised as receiver-major planes; the
+        # [Q, Z, 2] view below is only indexing, which XLA folds into the consumers.
+        (re, im), arrivals = jax.lax.optimization_barrier((link_fading_normals(k_f, q, z), arrivals))
+        return Exogenous(
+            fading_uav=jnp.stack([re[:z].T, im[:z].T], axis=-1),
+            fading_ea=jnp.stack([re[z], im[z]], axis=-1),
+            arrivals=arrivals,
+        )
 
     # --- hooks: what the twin replaces by its models -------------------------------------------
     def bonus(self, mismatch: jax.Array, params: EnvParams) -> jax.Array:
@@ -323,12 +325,19 @@ def fly(uav_pos: jax.Array, dec: actions.Decoded, params: EnvParams) -> jax.Arra
     return eavesdropper.clip_to_area(uav_pos + step, params)
 
 
-def uav_fading_normals(key: jax.Array, num_gus: int, num_uavs: int) -> jax.Array:
-    """The Rician NLoS normals of every G2U link [Q, Z, 2], drawn per UAV (``fold_in`` of its
-    index) so that they are prefix-consistent in both Q and Z: an env padded to more GUs or UAVs
-    sees the same channels on its real links as the unpadded one [I-18]."""
-    per_uav = jax.vmap(lambda z: rng.normal(jax.random.fold_in(key, z), (num_gus, 2)))(jnp.arange(num_uavs))
-    return jnp.swapaxes(per_uav, 0, 1)
+def link_fading_normals(key: jax.Array, num_gus: int, num_uavs: int) -> tuple[jax.Array, jax.Array]:
+    """The Rician NLoS normals of every G2U link, receiver-major: -> (real, imaginary) [Z + 1, Q].
+
+    Rows 0..Z-1 are the LE-UAVs, row Z the EA-UAV. One pair per link (receiver, GU), a function
+    of (key, receiver, GU) alone (``rng.pair_normals``; the EA-UAV is receiver label ``EA_ROW``),
+    so the draws are prefix-consistent in both Q and Z: an env padded to more GUs or UAVs sees
+    the same channels on its real links as the unpadded one [I-18].
+    """
+    rows = jnp.concatenate([jnp.arange(num_uavs, dtype=jnp.uint32), jnp.full((1,), EA_ROW, jnp.uint32)])
+    return rng.pair_normals(key, rows, num_gus)
+
+
+EA_ROW = 2**31  # the EA-UAV's row label in the fading draws: beyond any LE-UAV index
 
 
 def bs_position(params: EnvParams) -> jax.Array:

@@ -75,8 +75,10 @@ def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Ar
 
     jax.random.poisson uses a rejection while-loop; under vmap every env waits for the slowest
     one, which made arrivals the most expensive part of a step. This is branch-free: a fixed-length
-    loop over the support (XLA's CPU cumsum is a quadratic reduce-window, so no cumsum). Exact up
-    to the truncation P(N >= max_count), which ``max_arrivals`` keeps below 1e-12.
+    recursion over the support (XLA's CPU cumsum is a quadratic reduce-window, so no cumsum). Exact up
+    to the truncation P(N >= max_count), which ``max_arrivals`` keeps below 1e-12. Up to
+    ``FULL_UNROLL`` terms (the default scenario: 43) the recursion is unrolled into one fused loop
+    over the GUs: 3.2x faster than a ``fori_loop`` (unroll 8) under vmap, the same floats.
     """
     def body(k, carry):
         pmf, cdf, count = carry
@@ -85,8 +87,15 @@ def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Ar
         return pmf, cdf, count + (cdf < u)
 
     pmf = jnp.exp(-rate)
-    init = (pmf, pmf, (pmf < u).astype(jnp.float32))
-    return jax.lax.fori_loop(1, max_count, body, init, unroll=8)[2]
+    carry = (pmf, pmf, (pmf < u).astype(jnp.float32))
+    if max_count > FULL_UNROLL:
+        return jax.lax.fori_loop(1, max_count, body, carry, unroll=8)[2]
+    for k in range(1, max_count):  # static: the support, not a loop over GUs or envs
+        carry = body(k, carry)
+    return carry[2]
+
+
+FULL_UNROLL = 128  # longest Poisson support unrolled in full (compile time grows with it)
 
 
 def max_arrivals(cfg: ScenarioConfig) -> int:
