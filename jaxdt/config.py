@@ -76,8 +76,8 @@ class ScenarioConfig:
     # --- eavesdropper (follower) -------------------------------------------------------------
     follower: str = "best_response"
     ea_rings: int = 1  # best response: polar grid of reachable points, rings x angles + stay
-    ea_angles: int = 8  # (1 + 8 coarse + 8 fine = 17 candidates by default)
-    ea_refine: bool = True  # second, finer polar grid around the first argmax
+    ea_angles: int = 16  # (1 + 16 = 17 candidates by default, in one pass; benchmarks/best_response.py)
+    ea_refine: bool = False  # second, finer polar grid around the first argmax (a second pass)
     patrol_radius_m: float = 600.0
     # --- world (hidden from the agent) ---------------------------------------------------------
     randomize_world: bool = False  # True: draw GU positions/shadowing/hotspots per episode from the key
