@@ -99,6 +99,13 @@ class ScenarioConfig:
             raise ValueError(
                 f"fixed_jammer={self.fixed_jammer} is out of range: allowed 0 .. num_uavs-1 = {self.num_uavs - 1}"
             )
+        peak = self.base_rate + self.hotspot_rate * self.num_hotspots
+        if peak > MAX_PEAK_RATE:
+            raise ValueError(
+                f"base_rate + hotspot_rate * num_hotspots = {peak:g} packets/slot is out of range: allowed "
+                f"<= {MAX_PEAK_RATE:g} (the arrivals' sampler needs exp(-rate) to stay a normal float32; "
+                "raise packet_mbit instead)"
+            )
         if not 0.0 <= self.bs_x <= self.area_size or not 0.0 <= self.bs_y <= self.area_size:
             raise ValueError(
                 f"bs_x, bs_y = ({self.bs_x}, {self.bs_y}) must lie in the area [0, area_size={self.area_size}]"
@@ -198,6 +205,9 @@ class EnvParams:
 
 
 # --- validation rules: each raises ValueError naming the field, the value and the range ------
+
+
+MAX_PEAK_RATE = 80.0  # packets/slot at a GU: exp(-80) = 1.8e-35 is still a normal float32
 
 
 def _range(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False, integer: bool = False):

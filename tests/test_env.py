@@ -438,3 +438,27 @@ def test_best_response_beats_its_own_candidates_and_nearly_matches_a_dense_grid(
     active = fine > 1e-6
     assert int(active.sum()) > 32
     assert float(jnp.mean(default[active] / fine[active])) > 0.99
+
+
+def test_poisson_sampler_inverts_the_poisson_cdf_exactly():
+    """world.poisson_inverse_cdf(u, rate) = scipy's poisson.ppf(u, rate), on both of its code
+    paths (unrolled two-chain pmf; the fori_loop for long supports), up to float32 rounding
+    of the CDF at a handful of u's that sit on a CDF step."""
+    from scipy import stats
+
+    from jaxdt.envs.world import FULL_UNROLL, poisson_inverse_cdf
+
+    u = np.asarray(jax.random.uniform(jax.random.PRNGKey(7), (4000,)), np.float64)
+    for rate, max_count in [(0.3, 20), (1.0, 43), (9.0, 43), (60.0, 2 * FULL_UNROLL)]:
+        got = np.asarray(jax.jit(poisson_inverse_cdf, static_argnums=2)(
+            jnp.asarray(u, jnp.float32), jnp.full(u.shape, rate, jnp.float32), max_count
+        ))
+        want = stats.poisson.ppf(u, rate)
+        assert np.all(np.abs(got - want) <= 1.0)
+        assert np.mean(got != want) < 2e-3, (rate, np.mean(got != want))
+        assert abs(got.mean() - rate) < 4 * np.sqrt(rate / u.size) + 1e-9
+
+
+def test_peak_arrival_rate_is_validated():
+    with pytest.raises(ValueError, match="base_rate \\+ hotspot_rate \\* num_hotspots"):
+        jaxdt.make("SecureUAV-v0", base_rate=50.0, hotspot_rate=20.0, num_hotspots=2)

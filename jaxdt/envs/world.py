@@ -76,9 +76,14 @@ def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Ar
     jax.random.poisson uses a rejection while-loop; under vmap every env waits for the slowest
     one, which made arrivals the most expensive part of a step. This is branch-free: a fixed-length
     recursion over the support (XLA's CPU cumsum is a quadratic reduce-window, so no cumsum). Exact up
-    to the truncation P(N >= max_count), which ``max_arrivals`` keeps below 1e-12. Up to
-    ``FULL_UNROLL`` terms (the default scenario: 43) the recursion is unrolled into one fused loop
-    over the GUs: 3.2x faster than a ``fori_loop`` (unroll 8) under vmap, the same floats.
+    to the truncation P(N >= max_count), which ``max_arrivals`` keeps below 1e-12, and to float32
+    rounding of the CDF (the draws equal scipy's ``poisson.ppf(u, rate)``, tests/test_env.py).
+
+    Up to ``FULL_UNROLL`` terms (the default scenario: 43) the recursion is unrolled into one fused
+    loop over the GUs, and the pmf runs as two interleaved chains, pmf(k) = pmf(k-2) rate^2 /
+    (k (k-1)): the serial pmf(k-1) rate / k made each GU wait on a multiply and a divide per term.
+    Measured under vmap (1,024 envs, one device): 1.33 us per env as a ``fori_loop`` (unroll 8),
+    0.41 unrolled, 0.35 with the two chains (0.60 vs 0.35 in another run).
     """
     def body(k, carry):
         pmf, cdf, count = carry
@@ -87,12 +92,18 @@ def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Ar
         return pmf, cdf, count + (cdf < u)
 
     pmf = jnp.exp(-rate)
-    carry = (pmf, pmf, (pmf < u).astype(jnp.float32))
     if max_count > FULL_UNROLL:
-        return jax.lax.fori_loop(1, max_count, body, carry, unroll=8)[2]
-    for k in range(1, max_count):  # static: the support, not a loop over GUs or envs
-        carry = body(k, carry)
-    return carry[2]
+        return jax.lax.fori_loop(1, max_count, body, (pmf, pmf, (pmf < u).astype(jnp.float32)), unroll=8)[2]
+    # static loops over the support, not over GUs or envs
+    pmfs = [pmf, pmf * rate]
+    rate2 = rate * rate
+    for k in range(2, max_count):
+        pmfs.append(pmfs[k - 2] * rate2 * (1.0 / (k * (k - 1))))
+    cdf, count = jnp.zeros_like(pmf), jnp.zeros_like(pmf)
+    for p in pmfs:
+        cdf = cdf + p
+        count = count + (cdf < u)
+    return count
 
 
 FULL_UNROLL = 128  # longest Poisson support unrolled in full (compile time grows with it)
