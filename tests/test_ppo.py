@@ -232,6 +232,52 @@ class TruncatedBandit(genv.Environment):
         )
 
 
+class AlternatingChain(genv.Environment):
+    """Two states that alternate, A (obs 0) -> B (obs 1) -> A ..., truncated after 3 steps.
+
+    Leaving A pays 1, leaving B pays 0, whatever the action. An episode is A, B, A and its time
+    limit falls on the step A -> B: the observation before the auto-reset is B, the one after
+    it is A. Under the correct bootstrap (from V(B)) the critic's fixed point is the
+    never-ending chain's: V(A) = 1 / (1 - gamma^2), V(B) = gamma V(A). Bootstrapping from the
+    reset observation instead gives V(A) = 6.9, treating the time limit as an end 1.7
+    (gamma 0.9).
+    """
+
+    @property
+    def default_params(self):
+        return BanditParams(max_steps_in_episode=3)
+
+    def step_env(self, key, state, action, params):
+        reward = jnp.where(state.time % 2 == 0, 1.0, 0.0)
+        state = BanditState(time=state.time + 1)
+        return (state.time % 2).astype(jnp.float32)[None], state, reward, jnp.array(False), {}
+
+    def reset_env(self, key, params):
+        return jnp.zeros(1), BanditState(time=0)
+
+    def action_space(self, params=None):
+        return spaces.Discrete(2)
+
+
+@pytest.mark.timeout(180)
+def test_truncation_bootstraps_from_the_observation_before_the_reset():
+    env = AlternatingChain()
+    cfg = PPOConfig(
+        total_timesteps=120 * 8 * 12,
+        num_envs=8,
+        num_steps=12,
+        num_minibatches=2,
+        gamma=0.9,
+        critic_lr=1e-2,
+        vf_clip_eps=0.0,
+    )
+    out = jax.jit(make_train(cfg, env, env.default_params))(jax.random.PRNGKey(0))
+    _, critic, _ = make_actor_critic(cfg, env, env.default_params)
+    value = critic.apply(out["train_state"].params["critic"], jnp.array([[0.0], [1.0]]))
+    v_a = 1.0 / (1.0 - 0.9**2)
+    np.testing.assert_allclose(np.asarray(value), [v_a, 0.9 * v_a], atol=0.4)
+
+
 def test_unknown_info_keys_fail_when_building():
     env, env_params = gymnax.make("CartPole-v1")
     with pytest.raises(ValueError, match="secure_throughput"):

@@ -222,8 +222,8 @@ class Transition(NamedTuple):
     value: jax.Array  # [N] V(obs) under the rollout critic
     reward: jax.Array  # [N] training reward (shaped, scaled)
     terminated: jax.Array  # [N] bool: true end, no bootstrap
-    truncated: jax.Array  # [N] bool: time limit, bootstrap from final_obs
-    final_obs: jax.Array  # [N, obs_dim] next observation before any auto-reset
+    truncated: jax.Array  # [N] bool: time limit, bootstrap from final_value
+    final_value: jax.Array  # [N] V(next observation before the auto-reset) where truncated
     mask: Any  # action mask the action was sampled under (None without masks)
     info: dict  # the config.log_info_keys entries, [N, ...]
 
@@ -420,6 +420,19 @@ def make_train(
             return_sum=ep.return_sum + jnp.where(done, ep_return, 0.0).sum(),
             length_sum=ep.length_sum + jnp.where(done, ep_length, 0).sum(),
         )
+        if has_final_obs:
+            # V(s_{t+1}) of a truncated episode needs the pre-reset observation; everywhere else
+            # it is the next step's value (GAE reads it from there), so the critic runs on the
+            # pre-reset observations only in the steps where some env hit its time limit.
+            final_obs = info["final_observation"].astype(jnp.float32)
+            final_value = jax.lax.cond(
+                jnp.any(truncated),
+                lambda o: critic.apply(params["critic"], o),
+                lambda o: jnp.zeros(o.shape[:1], jnp.float32),
+                final_obs,
+            )
+        else:
+            final_value = jnp.zeros_like(value)
         transition = Transition(
             obs=runner.obs,
             raw_action=raw_action,
@@ -428,9 +441,7 @@ def make_train(
             reward=training_reward(reward, info),
             terminated=terminated,
             truncated=truncated,
-            # Without final_observation the pre-reset state is unknown: treat a time limit as
-            # an end (see the GAE fallback in update_step).
-            final_obs=info.get("final_observation", obs).astype(jnp.float32),
+            final_value=final_value,
             mask=mask,
             info={k: info[k] for k in config.log_info_keys},
         )
@@ -439,12 +450,15 @@ def make_train(
 
     def advantages_of(traj: Transition, params, last_obs):
         """[T, N] advantages and value targets for one rollout."""
+        last_value = critic.apply(params["critic"], last_obs)
+        next_values = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)
         if has_final_obs:
-            next_values = critic.apply(params["critic"], traj.final_obs)
+            # the step after a time limit belongs to a new episode: bootstrap from the
+            # pre-reset observation's value instead
+            next_values = jnp.where(traj.truncated, traj.final_value, next_values)
             terminated = traj.terminated
         else:
-            last_value = critic.apply(params["critic"], last_obs)
-            next_values = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)
+            # without final_observation the pre-reset state is unknown: a time limit is an end
             terminated = jnp.logical_or(traj.terminated, traj.truncated)
         return compute_gae(
             traj.reward,
