@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import pathlib
+import tempfile
 import time
 from typing import Any
 
@@ -41,7 +43,19 @@ def to_jsonable(x: Any) -> Any:
 
 
 def write_json(path: pathlib.Path, obj: Any) -> None:
-    path.write_text(json.dumps(to_jsonable(obj), indent=2))
+    """Write ``obj`` as JSON atomically: a reader (another process of a distributed run reading
+    ``config.json`` while the primary rewrites it) sees the old file or the new one, never a
+    truncated one."""
+    path = pathlib.Path(path)
+    text = json.dumps(to_jsonable(obj), indent=2)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)  # atomic on POSIX and Windows within one file system
+    except BaseException:
+        os.unlink(tmp)
+        raise
 
 
 def save_params(path: pathlib.Path, params: Any) -> pathlib.Path:
