@@ -14,6 +14,11 @@
 - The ceiling: the env alone at the same ``num_envs`` (random valid actions, the rollout of
   ``env_throughput.py``), on 1 device and sharded over 2. Training steps/s cannot exceed it: every
   training step is an env step plus the learner's share (policy, GAE, 4 epochs of updates).
+- The learner's own cost: the same training on ``FreeEnv``, an env with SecureUAV-v0's
+  observation and action spaces and episode length whose step does nothing (zero observation,
+  zero reward). Its steps/s is what training would reach if the env were free, so training
+  steps/s cannot exceed it either; the dense layers' FLOPs per env step (rollout forward passes
+  plus ``num_epochs`` forward+backward passes) are counted from the network shapes.
 - Stable-Baselines3 PPO on ``jaxdt.wrappers.GymnasiumEnv(flatten=True)`` (one env, MlpPolicy,
   n_steps 50) if ``import stable_baselines3`` works; otherwise ``"sb3": null`` with the reason.
   SB3 needs torch (a multi-GB install), so it is not a dependency.
@@ -35,12 +40,15 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from flax import struct  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import env_throughput  # noqa: E402
 
 import jaxdt  # noqa: E402
+from jaxdt.envs.environment import Environment  # noqa: E402
 from jaxdt.rl.ppo import PPOConfig, make_train  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -54,6 +62,74 @@ def ppo_config(num_envs: int, num_steps: int, num_updates: int) -> PPOConfig:
         num_minibatches=4,
         total_timesteps=num_updates * num_envs * num_steps,
     )
+
+
+@struct.dataclass
+class FreeState:
+    time: jax.Array  # [] int32
+
+
+@struct.dataclass
+class FreeParams:
+    max_steps_in_episode: jax.Array  # [] int32
+
+
+class FreeEnv(Environment):
+    """``env``'s observation and action spaces and episode length, and a step that does nothing:
+    training on it costs the learner alone (policy, sampling, GAE, updates)."""
+
+    def __init__(self, env, env_params):
+        self._space = env.action_space(env_params)
+        self._obs_space = env.observation_space(env_params)
+        self._limit = int(env_params.max_steps_in_episode)
+
+    @property
+    def default_params(self):
+        return FreeParams(max_steps_in_episode=jnp.int32(self._limit))
+
+    def observation_space(self, params=None):
+        return self._obs_space
+
+    @property
+    def _obs_shape(self):
+        return self._obs_space.shape
+
+    def step_env(self, key, state, action, params):
+        obs = jnp.zeros(self._obs_shape, jnp.float32)
+        return obs, FreeState(time=state.time + 1), jnp.float32(0.0), jnp.array(False), {}
+
+    def reset_env(self, key, params):
+        return jnp.zeros(self._obs_shape, jnp.float32), FreeState(time=jnp.int32(0))
+
+    def action_space(self, params=None):
+        return self._space
+
+
+def dense_flops_per_step(obs_dim: int, param_size: int, hidden: tuple[int, ...], epochs: int) -> int:
+    """Multiply-add FLOPs of the actor and critic dense layers per env step: one forward pass of
+    each in the rollout, then per epoch a forward pass, the weight gradients (as many FLOPs) and
+    the activation gradients (the same less the first layer's, whose input is data)."""
+    flops = 0
+    for out in (param_size, 1):  # actor head, critic head
+        widths = [obs_dim, *hidden, out]
+        layers = [a * b for a, b in zip(widths[:-1], widths[1:])]
+        forward = 2 * sum(layers)
+        backward = forward + (forward - 2 * layers[0])
+        flops += forward + epochs * (forward + backward)
+    return flops
+
+
+def sgemm_gflops(n: int = 2000, calls: int = 5) -> float:
+    """This machine's large-matrix float32 matmul rate (NumPy's BLAS, all cores): the peak the
+    dense layers' small matmuls are compared against."""
+    import numpy as np
+
+    a = np.random.default_rng(0).random((n, n), np.float32)
+    a @ a  # warm-up
+    t = time.perf_counter()
+    for _ in range(calls):
+        a @ a
+    return calls * 2 * n**3 / (time.perf_counter() - t) / 1e9
 
 
 def best_time(fn, args, repeats: int, min_time_s: float) -> tuple[float, float]:
@@ -153,6 +229,10 @@ def plot(result: dict, path: Path) -> None:
     if ceiling:
         ax.plot([c["num_envs"] for c in ceiling], [c.get("sharded", c["one_device"]) for c in ceiling], "k^:",
                 label="the env alone, sharded (random actions): the ceiling")  # fmt: skip
+    free = result.get("learner_alone") or []
+    if free:
+        ax.plot([c["num_envs"] for c in free], [c.get("sharded", c["one_device"]) for c in free], "v:",
+                color="C2", label="the learner alone (a free env), sharded: the other ceiling")  # fmt: skip
     ax.axhline(100_000, color="C3", lw=0.8, ls="--", label="target: 100k training steps/s")
     if result["sb3"]:
         ax.axhline(result["sb3"]["steps_per_s"], color="gray", ls=":", label="SB3 PPO, 1 env")
@@ -185,7 +265,22 @@ def main(argv=None) -> dict:
     env, env_params = jaxdt.make("SecureUAV-v0")  # the paper's scale: 30 GUs, 3 UAVs
     devices = jax.devices()
 
-    rows, two, env_only = [], [], []
+    free_env = FreeEnv(env, env_params)
+    free_params = free_env.default_params
+    from jaxdt.rl.distributions import make_distribution_head
+
+    cfg0 = ppo_config(num_envs[0], args.num_steps, num_updates)
+    flops = dense_flops_per_step(
+        env.observation_space(env_params).shape[0],
+        make_distribution_head(env.action_space(env_params)).param_size,
+        cfg0.hidden_sizes,
+        cfg0.num_epochs,
+    )
+    peak = sgemm_gflops()
+    print(f"dense layers: {flops / 1e6:.3f} MFLOP per env step; this machine's sgemm peak "
+          f"{peak:.0f} GFLOP/s, so >= {flops / peak / 1e3:.1f} us per env step", flush=True)  # fmt: skip
+
+    rows, two, env_only, learner = [], [], [], []
     for n in num_envs:
         row = time_jax(env, env_params, n, args.num_steps, num_updates, repeats, min_time)
         print(f"[1 device] num_envs {n:5d}: {row['steps_per_s']:10.0f} steps/s "
@@ -209,6 +304,21 @@ def main(argv=None) -> dict:
         print(f"[env alone]  num_envs {n:5d}: {ceiling['one_device']:10.0f} steps/s on 1 device"
               + (f", {ceiling['sharded']:10.0f} sharded" if r2 else "")
               + f" -> training runs at {row['share_of_env_ceiling']:.0%} of the env's own speed", flush=True)
+        free = {"num_envs": n}
+        free["one_device"] = time_jax(
+            free_env, free_params, n, args.num_steps, num_updates, repeats, min_time
+        )["steps_per_s"]
+        free_two = time_sharded(
+            free_env, free_params, n, args.num_steps, num_updates, repeats, min_time
+        )
+        if free_two:
+            free["sharded"] = free_two["steps_per_s"]
+        best_free = max(free["one_device"], free.get("sharded", 0.0))
+        free["dense_gflops_per_s"] = best_free * flops / 1e9
+        learner.append(free)
+        print(f"[learner alone, free env] num_envs {n:5d}: {free['one_device']:10.0f} steps/s on 1 "
+              f"device" + (f", {free['sharded']:10.0f} sharded" if free_two else "")
+              + f" (dense layers at {free['dense_gflops_per_s']:.0f} GFLOP/s)", flush=True)
 
     if args.no_sb3:
         sb3, sb3_note = None, "skipped (--no-sb3)"
@@ -231,6 +341,11 @@ def main(argv=None) -> dict:
         "jax_1device": rows,
         "sharded_2devices": two,
         "env_alone": env_only,
+        "learner_alone": learner,
+        "learner_note": "training on FreeEnv: SecureUAV-v0's spaces and episode length, a step "
+        "that does nothing; the learner's own ceiling",
+        "dense_flops_per_env_step": flops,
+        "sgemm_gflops_per_s": peak,
         "devices_note": "jax_1device: device 0 of 2 forced host devices; sharded_2devices: the "
         "same learner with make_train(mesh=2 devices), envs and minibatches sharded",
         "sb3": sb3,

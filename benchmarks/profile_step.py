@@ -2,6 +2,7 @@
 
     python benchmarks/profile_step.py                  # SecureUAV-v0, 1024 envs x 20 slots
     python benchmarks/profile_step.py --what ppo       # one PPO training call (1024 envs x 50 steps)
+    python benchmarks/profile_step.py --what learner   # the same on a free env: the learner alone
     python benchmarks/profile_step.py --follower static --num-envs 256
     python benchmarks/profile_step.py --quick          # 64 envs, a smoke run
 
@@ -49,10 +50,12 @@ def program(what: str, follower: str, num_envs: int):
         steps = 20
         keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
         return make_rollout(env, params, num_envs, steps), (keys,), num_envs * steps
-    from ppo_throughput import ppo_config
+    from ppo_throughput import FreeEnv, ppo_config
 
     from jaxdt.rl.ppo import make_train
 
+    if what == "learner":  # SecureUAV-v0's spaces, a step that does nothing
+        env, params = FreeEnv(env, params), FreeEnv(env, params).default_params
     cfg = ppo_config(num_envs, 50, 2)
     return jax.jit(make_train(cfg, env, params)), (jax.random.PRNGKey(0),), cfg.num_updates * cfg.batch_size
 
@@ -107,7 +110,7 @@ def thunk_times(trace_dir: str) -> collections.Counter:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--what", choices=("env", "ppo"), default="env")
+    ap.add_argument("--what", choices=("env", "ppo", "learner"), default="env")
     ap.add_argument("--follower", default="best_response")
     ap.add_argument("--num-envs", type=int, default=1024)
     ap.add_argument("--quick", action="store_true", help="64 envs (a smoke run)")
