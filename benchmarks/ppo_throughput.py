@@ -49,6 +49,7 @@ import env_throughput  # noqa: E402
 
 import jaxdt  # noqa: E402
 from jaxdt.envs.environment import Environment  # noqa: E402
+from jaxdt.rl.distributions import make_distribution_head  # noqa: E402
 from jaxdt.rl.ppo import PPOConfig, make_train  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -90,16 +91,12 @@ class FreeEnv(Environment):
     def observation_space(self, params=None):
         return self._obs_space
 
-    @property
-    def _obs_shape(self):
-        return self._obs_space.shape
-
     def step_env(self, key, state, action, params):
-        obs = jnp.zeros(self._obs_shape, jnp.float32)
+        obs = jnp.zeros(self._obs_space.shape, jnp.float32)
         return obs, FreeState(time=state.time + 1), jnp.float32(0.0), jnp.array(False), {}
 
     def reset_env(self, key, params):
-        return jnp.zeros(self._obs_shape, jnp.float32), FreeState(time=jnp.int32(0))
+        return jnp.zeros(self._obs_space.shape, jnp.float32), FreeState(time=jnp.int32(0))
 
     def action_space(self, params=None):
         return self._space
@@ -267,8 +264,6 @@ def main(argv=None) -> dict:
 
     free_env = FreeEnv(env, env_params)
     free_params = free_env.default_params
-    from jaxdt.rl.distributions import make_distribution_head
-
     cfg0 = ppo_config(num_envs[0], args.num_steps, num_updates)
     flops = dense_flops_per_step(
         env.observation_space(env_params).shape[0],
@@ -334,7 +329,7 @@ def main(argv=None) -> dict:
         if hasattr(env, "cfg")
         else None,
         "num_steps": args.num_steps,
-        "ppo": {"preset": "PPOConfig.paper", "num_epochs": 4, "num_minibatches": 4},
+        "ppo": {"preset": "PPOConfig.paper", "num_epochs": cfg0.num_epochs, "num_minibatches": cfg0.num_minibatches},
         "timing": "steps_per_s = total env steps / wall time of a later call (compile "
         f"excluded), best of >= {repeats} calls and >= {min_time} s of calls per row; includes "
         "rollouts, GAE and all gradient steps",

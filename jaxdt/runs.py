@@ -42,12 +42,11 @@ def to_jsonable(x: Any) -> Any:
     return x
 
 
-def write_json(path: pathlib.Path, obj: Any) -> None:
-    """Write ``obj`` as JSON atomically: a reader (another process of a distributed run reading
-    ``config.json`` while the primary rewrites it) sees the old file or the new one, never a
-    truncated one."""
+def write_text_atomic(path: pathlib.Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace``: a reader (another
+    process of a distributed run reading ``config.json`` while the primary rewrites it) sees the
+    old file or the new one, and a killed writer leaves no half-written file."""
     path = pathlib.Path(path)
-    text = json.dumps(to_jsonable(obj), indent=2)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as f:
@@ -56,6 +55,11 @@ def write_json(path: pathlib.Path, obj: Any) -> None:
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def write_json(path: pathlib.Path, obj: Any) -> None:
+    """``obj`` as indented JSON (``to_jsonable``), written atomically (``write_text_atomic``)."""
+    write_text_atomic(path, json.dumps(to_jsonable(obj), indent=2))
 
 
 def save_params(path: pathlib.Path, params: Any) -> pathlib.Path:

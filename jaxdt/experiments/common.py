@@ -102,9 +102,8 @@ def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict
     if result is None:  # a lookup that missed: nothing to store
         return None
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"what": repr(what), "result": result}))
-    tmp.replace(path)  # atomic: a killed run never leaves a half-written entry
+    # atomic: a killed run never leaves a half-written entry
+    runs.write_text_atomic(path, json.dumps({"what": repr(what), "result": result}))
     return result
 
 
