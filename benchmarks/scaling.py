@@ -10,6 +10,10 @@ Measures, in one run on the same machine (ratios are what matter: machines are n
     by XLA) on 1 vs 2 devices, same global batch;
   * the same training in 2 processes of 1 device each (``jax.distributed`` on 127.0.0.1, gloo
     collectives) vs 1 process of 1 device;
+  * one device per core: 1 device pinned to 1 core vs 2 devices on 2 cores (``taskset``), env
+    stepping and training, each in its own process. Here a second device brings its own core, as
+    on a machine with more cores or a second GPU; in the rows above it shares the 2 cores that one
+    device already mostly keeps busy;
   * a 16-scenario sweep (``jaxdt.sweep``: 16 runs in one compiled program) vs 16 separate runs,
     each compiling its own program as a separate ``jaxdt`` process would (measured on 4, the
     per-run cost x 16) and vs the 16 runs one after another reusing one compile.
@@ -100,6 +104,50 @@ def two_processes(quick: bool, updates: int) -> float:
     return json.loads(line)["train_steps_per_s"]
 
 
+def core_worker(args) -> None:
+    """One process of the per-core measurement: env stepping and training on all of its devices."""
+    import jax
+
+    from jaxdt import parallel
+
+    n_env, steps = env_size(args.quick)
+    env_rate, env_busy = time_env(jax.devices(), n_env, steps)
+    train_rate, train_busy = time_training(parallel.make_mesh(), args.quick, args.updates)
+    print(json.dumps({"devices": len(jax.devices()), "cores": sorted(os.sched_getaffinity(0)),
+                      "env": env_rate, "env_cores_busy": env_busy,
+                      "train": train_rate, "train_cores_busy": train_busy}), flush=True)  # fmt: skip
+
+
+def per_core(quick: bool, updates: int, rounds: int = 2) -> dict:
+    """1 device on 1 core vs 2 devices on 2 cores, each a fresh process under ``taskset`` (XLA
+    sizes its thread pools from the process's CPU affinity, so the pinned device runs on one
+    thread). Alternated ``rounds`` times; the best of each kind is kept (machines are noisy)."""
+    if not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2:
+        return {"skipped": "needs Linux CPU affinity and 2 cores"}
+    runs: dict[int, list[dict]] = {1: [], 2: []}
+    for _ in range(rounds):
+        for devices, cores in ((1, "0"), (2, "0,1")):
+            env = {**os.environ, "JAX_PLATFORMS": "cpu",
+                   "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}  # fmt: skip
+            cmd = ["taskset", "-c", cores, sys.executable, __file__, "--core-worker",
+                   "--updates", str(updates)] + (["--quick"] if quick else [])  # fmt: skip
+            out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
+            if out.returncode:
+                raise RuntimeError(f"per-core worker ({devices} devices on cores {cores}) failed:\n{out.stderr[-2000:]}")
+            runs[devices].append(json.loads([x for x in out.stdout.splitlines() if x.startswith("{")][-1]))
+    best = {d: {k: max(r[k] for r in runs[d]) for k in ("env", "train")} for d in runs}
+    return {"runs": runs, "num_envs": env_size(quick)[0], "train_num_envs": train_config(quick).num_envs,
+            "env": {"one_core_one_device": best[1]["env"], "two_cores_two_devices": best[2]["env"],
+                    "speedup": best[2]["env"] / best[1]["env"]},
+            "train": {"one_core_one_device": best[1]["train"], "two_cores_two_devices": best[2]["train"],
+                      "speedup": best[2]["train"] / best[1]["train"]}}  # fmt: skip
+
+
+def env_size(quick: bool) -> tuple[int, int]:
+    """(num_envs, steps) of the env-stepping rows."""
+    return (256, 20) if quick else (4096, 50)
+
+
 def sweep_vs_separate(quick: bool) -> dict:
     import jax
 
@@ -142,6 +190,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--core-worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--num-processes", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--process-id", type=int, help=argparse.SUPPRESS)
@@ -151,6 +200,9 @@ def main(argv=None):
     if args.worker:
         args.updates = updates
         return worker(args)
+    if args.core_worker:
+        args.updates = updates
+        return core_worker(args)
 
     import jax
 
@@ -166,7 +218,7 @@ def main(argv=None):
         "versions": {"jax": jax.__version__, "jaxdt": jaxdt.__version__},
         "command": "python benchmarks/scaling.py" + (" --quick" if args.quick else ""),
     }
-    n_env, steps = (256, 20) if args.quick else (4096, 50)
+    n_env, steps = env_size(args.quick)
     # cores busy (CPU time / wall time): one device already keeps most of the 2 cores busy, which
     # bounds what a second device can add: at equal work per core-second, 2 / busy_1 at most.
     (e1, c1), (e2, c2) = time_env(devices[:1], n_env, steps), time_env(devices[:2], n_env, steps)
@@ -183,6 +235,12 @@ def main(argv=None):
     p2 = two_processes(args.quick, updates)
     res["train_processes"] = {"one_process": t1, "two_processes": p2, "speedup": p2 / t1}
     print(f"PPO training, 2 processes x 1 device (gloo): {p2:,.0f} steps/s ({p2 / t1:.2f}x one process)", flush=True)
+    res["per_core"] = pc = per_core(args.quick, updates)
+    if "skipped" not in pc:
+        print(f"one device per core (taskset), 1 -> 2: env stepping {pc['env']['one_core_one_device']:,.0f} -> "
+              f"{pc['env']['two_cores_two_devices']:,.0f} ({pc['env']['speedup']:.2f}x); PPO training "
+              f"{pc['train']['one_core_one_device']:,.0f} -> {pc['train']['two_cores_two_devices']:,.0f} "
+              f"({pc['train']['speedup']:.2f}x)", flush=True)  # fmt: skip
     res["sweep"] = sweep_vs_separate(args.quick)
     s = res["sweep"]
     print(f"16-scenario sweep: {s['sweep_s']:.1f} s vs {s['separate_runs_s']:.1f} s as separate runs "
@@ -204,11 +262,18 @@ def plot(res: dict, path: pathlib.Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    labels = ["env stepping\n1 -> 2 devices", "PPO training\n1 -> 2 devices", "PPO training\n1 -> 2 processes"]
+    # first three: 1 and 2 devices (or processes) on the same 2 cores; then one core per device
+    labels = ["env\ndevices\n2 cores", "training\ndevices\n2 cores", "training\nprocesses\n2 cores"]
     speedups = [res["env"]["speedup"], res["train_devices"]["speedup"], res["train_processes"]["speedup"]]
-    ax[0].bar(labels, speedups, color=["tab:blue", "tab:orange", "tab:green"])
+    colors = ["tab:blue", "tab:orange", "tab:green"]
+    if "skipped" not in res.get("per_core", {"skipped": ""}):
+        labels += ["env\ndevices\na core each", "training\ndevices\na core each"]
+        speedups += [res["per_core"]["env"]["speedup"], res["per_core"]["train"]["speedup"]]
+        colors += ["tab:cyan", "tab:olive"]
+    ax[0].bar(labels, speedups, color=colors)
+    ax[0].tick_params(axis="x", labelsize=8)
     ax[0].axhline(2.0, color="k", ls="--", lw=1, label="ideal (2x)")
-    ax[0].set(ylabel="speed-up", title="scaling on a 2-core machine")
+    ax[0].set(ylabel="speed-up, 1 -> 2", title="scaling on a 2-core machine")
     ax[0].legend()
     s = res["sweep"]
     ax[1].bar(["16 separate runs", "16 runs, one compile,\none after another", "one sweep"],
