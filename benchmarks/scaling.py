@@ -1,6 +1,6 @@
 """Scale-out: 1 vs 2 host devices, 1 vs 2 processes, and a sweep in one compile vs separate runs.
 
-    python benchmarks/scaling.py            # full run (~10 min on 2 cores)
+    python benchmarks/scaling.py            # full run (~11 min on 2 cores)
     python benchmarks/scaling.py --quick    # smoke run
 
 Measures, in one run on the same machine (ratios are what matter: machines are noisy):
@@ -32,6 +32,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import pathlib  # noqa: E402
 import platform  # noqa: E402
+import shutil  # noqa: E402
 import socket  # noqa: E402
 import subprocess  # noqa: E402
 import time  # noqa: E402
@@ -122,8 +123,8 @@ def per_core(quick: bool, updates: int, rounds: int = 2) -> dict:
     """1 device on 1 core vs 2 devices on 2 cores, each a fresh process under ``taskset`` (XLA
     sizes its thread pools from the process's CPU affinity, so the pinned device runs on one
     thread). Alternated ``rounds`` times; the best of each kind is kept (machines are noisy)."""
-    if not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2:
-        return {"skipped": "needs Linux CPU affinity and 2 cores"}
+    if not hasattr(os, "sched_getaffinity") or {0, 1} - os.sched_getaffinity(0) or not shutil.which("taskset"):
+        return {"skipped": "needs Linux CPU affinity, cores 0 and 1, and taskset"}
     runs: dict[int, list[dict]] = {1: [], 2: []}
     for _ in range(rounds):
         for devices, cores in ((1, "0"), (2, "0,1")):
