@@ -55,7 +55,8 @@ def program(what: str, follower: str, num_envs: int):
     from jaxdt.rl.ppo import make_train
 
     if what == "learner":  # SecureUAV-v0's spaces, a step that does nothing
-        env, params = FreeEnv(env, params), FreeEnv(env, params).default_params
+        env = FreeEnv(env, params)
+        params = env.default_params
     cfg = ppo_config(num_envs, 50, 2)
     return jax.jit(make_train(cfg, env, params)), (jax.random.PRNGKey(0),), cfg.num_updates * cfg.batch_size
 

@@ -197,12 +197,10 @@ def main(argv=None):
     ap.add_argument("--process-id", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--updates", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    updates = args.updates or (2 if args.quick else 6)
+    updates = args.updates = args.updates or (2 if args.quick else 6)
     if args.worker:
-        args.updates = updates
         return worker(args)
     if args.core_worker:
-        args.updates = updates
         return core_worker(args)
 
     import jax
