@@ -329,3 +329,44 @@ def test_rejects_inconsistent_shapes():
         gpr.fit(np.zeros((5, 2)), np.zeros(4))
     with pytest.raises(ValueError):
         gpr.fit(np.zeros((5, 2)), np.zeros(5), mask=np.ones(4, bool))
+
+
+@pytest.mark.parametrize("fill", [100, 600, 1500])
+def test_padded_equals_unpadded_at_every_fill(fill):
+    """Above fit_subset too: the hyperparameter subset is chosen among the valid points in
+    their order, so empty slots interleaved between them (as after evictions) change
+    nothing. Single- and multi-output; a small subset keeps the O(S^3) steps cheap."""
+    rng = np.random.default_rng(fill)
+    X = rng.uniform(0, 10, (fill, 2))
+    Y = np.stack([field(X), -2.0 * field(X[:, ::-1])], axis=1) + 0.1 * rng.normal(size=(fill, 2))
+    capacity = fill + fill // 3 + 7
+    slots = np.sort(rng.choice(capacity, fill, replace=False))  # empty slots in between
+    valid = np.zeros(capacity, bool)
+    valid[slots] = True
+    X_pad = rng.normal(size=(capacity, 2)) * 1e3  # junk in empty slots must not leak
+    Y_pad = np.full((capacity, 2), np.nan)
+    X_pad[slots], Y_pad[slots] = X, Y
+    opts = dict(num_steps=6, fit_subset=min(256, fill - 1), key=jax.random.PRNGKey(3))
+    Xq = rng.uniform(0, 10, (40, 2))
+    for cols in (0, slice(None)):  # one output [N], two outputs [N, 2]
+        padded = gpr.fit(X_pad, Y_pad[:, cols], valid, **opts)
+        dense = gpr.fit(X, Y[:, cols], **opts)
+        for name in ("amplitude", "length_scale", "noise"):
+            np.testing.assert_allclose(
+                getattr(padded.params, name), getattr(dense.params, name), rtol=1e-6
+            )
+        (m_pad, v_pad), (m_dense, v_dense) = gpr.predict(padded, Xq), gpr.predict(dense, Xq)
+        span = float(np.ptp(np.asarray(m_dense)))
+        np.testing.assert_allclose(m_pad, m_dense, rtol=0, atol=1e-6 * span)
+        np.testing.assert_allclose(v_pad, v_dense, rtol=1e-6, atol=1e-9)
+
+
+def test_subset_depends_on_valid_points_alone():
+    key = jax.random.PRNGKey(0)
+    mask = np.zeros(40, bool)
+    mask[[1, 4, 5, 9, 20, 21, 30, 33, 38]] = True
+    dense = np.asarray(gpr.subset_indices(jnp.ones(9, bool), key, 5))
+    padded = np.asarray(gpr.subset_indices(jnp.asarray(mask), key, 5))
+    np.testing.assert_array_equal(np.flatnonzero(mask)[dense], padded)
+    # with fewer valid points than the subset, padded slots come last
+    assert set(np.asarray(gpr.subset_indices(jnp.asarray(mask), key, 12))[:9]) == set(np.flatnonzero(mask))

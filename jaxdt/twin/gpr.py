@@ -285,6 +285,20 @@ def _condition(params: GPParams, x, ys, m, profile: bool):
     return params, chol * row[:, None], alpha / jnp.where(m > 0, c, 1.0)[:, None]
 
 
+def subset_indices(mask: jax.Array, key: jax.Array, size: int) -> jax.Array:
+    """[size] slot indices of the hyperparameter subset: valid slots first, in random order.
+
+    The j-th valid slot (its rank among valid slots, not its slot index) draws the uniform
+    ``fold_in(key, j)``, so the subset depends on the valid points and their order alone: a
+    buffer with empty slots between its points picks the same points as the same data
+    unpadded, at every fill. Padded slots score 2 and sort after every valid one.
+    """
+    rank = jnp.cumsum(mask.astype(jnp.int32)) - 1
+    draw = jax.vmap(lambda r: jax.random.uniform(jax.random.fold_in(key, r)))(rank)
+    score = jnp.where(mask, draw, 2.0)
+    return jnp.argsort(score)[:size]
+
+
 def _fit(X, Y, mask, key, init, num_steps: int, fit_subset: int, tol: float) -> GPModel:
     """Jitted body of `fit`: X [C, d], Y [C, K], mask [C] bool, key; init is None,
     (GPParams, None, None), or (GPParams, x_scale [], y_std [K]) of a previous model."""
@@ -297,8 +311,7 @@ def _fit(X, Y, mask, key, init, num_steps: int, fit_subset: int, tol: float) -> 
     # Padded slots sort last, so a buffer with n <= fit_subset is fitted on all n points.
     xf, yf, mf = x, ys, m
     if fit_subset < X.shape[0]:
-        score = jnp.where(mask, jax.random.uniform(key, mask.shape), 2.0)
-        idx = jnp.argsort(score)[:fit_subset]
+        idx = subset_indices(mask, key, fit_subset)
         xf, yf, mf = x[idx], ys[idx], m[idx]
     r2 = _sq_dist(xf, xf)
 
@@ -331,6 +344,14 @@ def _fit(X, Y, mask, key, init, num_steps: int, fit_subset: int, tol: float) -> 
 
 
 _fit_jit = jax.jit(_fit, static_argnames=("num_steps", "fit_subset", "tol"))
+
+
+def fit_arrays(X, Y, mask, key, init=None, *, num_steps: int = 50, fit_subset: int = 512,
+               tol: float = 1e-6) -> GPModel:
+    """`fit` for traced code: X [C, d], Y [C, K] float64, mask [C] bool, key; init None or
+    (GPParams, x_scale [], y_std [K]) of a previous model. Call it inside ``jax.enable_x64``
+    (under jit and vmap: DT-SLAM fits every seed's twin in one program). Always multi-output."""
+    return _fit(X, Y, mask, key, init, num_steps, fit_subset, tol)
 
 
 def _as_arrays(X, Y, mask):
