@@ -54,10 +54,10 @@ def main():
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     h = slam.run(slam.SlamConfig(rounds=1, deploy_slots=60, twin_timesteps=3200, gp_steps=10, log=False,
-                                 ppo={"num_envs": 32, "num_steps": 50, "num_minibatches": 4}))  # fmt: skip
+                                 ppo={"num_envs": 32, "num_steps": 50, "num_minibatches": 4}))[0]  # fmt: skip
     env, params = jaxdt.make("SecureUAV-v0")
     twin_env = TwinUAV(env.cfg)
-    twin_params = twin_env.make_params(env.cfg, h["twin"])
+    twin_params = twin_env.make_params(env.cfg, h.twin)
     res = {"command": "python benchmarks/twin_step.py" + (" --quick" if args.quick else ""),
            "load_avg_1min": os.getloadavg()[0], "rows": []}  # fmt: skip
     for n in ([256] if args.quick else [256, 1024, 4096]):

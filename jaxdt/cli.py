@@ -97,7 +97,7 @@ def cmd_train(args) -> int:
             raise UsageError(str(e)) from e
     import jax
 
-    from jaxdt import runs, slam
+    from jaxdt import runs, slam, stats
     from jaxdt.experiments import plots
 
     primary = parallel.is_primary()
@@ -119,22 +119,26 @@ def cmd_train(args) -> int:
         runs.write_json(out / "config.json", dataclasses.replace(cfg, log=True))
         print(f"jaxdt train: {cfg.method}, {cfg.rounds} rounds on {where} -> {out}", flush=True)
     try:
-        history = slam.run(cfg, progress=primary, mesh=mesh, resume=bool(args.resume),
-                           checkpoint_dir=None if out is None else out / "state")  # fmt: skip
+        result = slam.run(cfg, args.seeds, progress=primary, mesh=mesh, resume=bool(args.resume),
+                          checkpoint_dir=None if out is None or cfg.method == "ideal-ppo" else out / "state")  # fmt: skip
     except ValueError as e:  # e.g. num_envs not divisible by the device count, changed config
         raise UsageError(str(e)) from e
-    policy = history.pop("policy")
-    checksum = float(sum(np.abs(np.asarray(x, np.float64)).sum() for x in jax.tree.leaves(policy)))
+    checksum = float(sum(np.abs(np.asarray(x, np.float64)).sum() for x in jax.tree.leaves(result.policy)))
     print(f"[process {jax.process_index()}/{jax.process_count()}] policy checksum {checksum!r}", flush=True)
     if not primary:
         return 0
-    history.pop("buffer", None)
-    history.pop("twin", None)
-    history["summary"] = slam.summary(history)
-    runs.write_json(out / "metrics.json", history)
-    runs.save_params(out / "checkpoint", policy)
-    fig = plots.training_curves(history, out / "training.png")
-    print(f"final real secure throughput {history['summary']['final_secure_throughput']:.3f} Mbit/slot")
+    from jaxdt.experiments import metrics
+
+    per_seed = [r.history | {"summary": metrics.summary(r.history)} for r in result.runs()]
+    finals = [h["summary"]["final_secure_throughput"] for h in per_seed]
+    mean, half = stats.mean_ci(finals)
+    body = per_seed[0] if len(per_seed) == 1 else {"seeds": result.seeds, "runs": per_seed}
+    body["final_secure_throughput"] = {"mean": float(mean), "ci95": float(half), "n": len(finals)}
+    runs.write_json(out / "metrics.json", body)
+    runs.save_params(out / "checkpoint", result.policy if len(result) > 1 else result[0].policy)
+    fig = plots.training_curves([r.history for r in result.runs()], out / "training.png")
+    ci = "" if len(finals) == 1 else f" ± {half:.3f} (95% CI, {len(finals)} seeds)"
+    print(f"final real secure throughput {mean:.3f}{ci} Mbit/slot")
     print(f"wrote {out / 'config.json'}, {out / 'metrics.json'}, {fig}, {out / 'checkpoint'}")
     return 0
 
@@ -240,6 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--name", help="run folder name (default train-<method>)")
     t.add_argument("--out", default="runs", help="parent folder of run folders")
     t.add_argument("--resume", metavar="RUN", help="continue RUN (a run folder) after its last finished round")
+    t.add_argument("--seeds", type=int, default=1, metavar="S",
+                   help="run seeds seed..seed+S-1 as one batched program (per-seed metrics, mean ± 95%% CI)")
     d = t.add_argument_group("several processes / hosts (jax.distributed; see docs/SCALING.md)")
     d.add_argument("--distributed", action="store_true", help="join a multi-process run")
     d.add_argument("--coordinator", help="HOST:PORT of process 0 (default $JAXDT_COORDINATOR_ADDRESS)")

@@ -129,14 +129,13 @@ def make_train(cfg: SweepConfig, env: SecureUAV):
 def make_deploy(cfg: SweepConfig, env: SecureUAV):
     """``deploy(key, actor_params, params) -> {metric: mean over cfg.deploy_slots slots}``: one
     run's final policy acting (sampled, under the same action mask as in training) in its scenario."""
-    actor, _, head = ppo.make_actor_critic(cfg.ppo_config(), env, env.default_params)
+    act = ppo.make_policy_act(cfg.ppo_config(), env, env.default_params)
 
     def deploy(key, actor_params, params):
         def slot(carry, k):
             obs, state = carry
             k_act, k_env = jax.random.split(k)
-            dist = actor.apply(actor_params, obs, env.action_mask(state, params))
-            action = head.to_action(dist.sample(seed=k_act))
+            action = act(actor_params, obs, k_act, env.action_mask(state, params))
             obs, state, _, _, _, info = env.step(k_env, state, action, params)
             return (obs, state), {m: info[m] for m in METRICS}
 
@@ -149,7 +148,7 @@ def make_deploy(cfg: SweepConfig, env: SecureUAV):
 
 def _stats(values: np.ndarray) -> dict:
     """values [S, seeds] -> mean and 95% CI over seeds per scenario, and the raw values."""
-    from jaxdt.experiments.common import mean_ci
+    from jaxdt.stats import mean_ci
 
     mean, half = mean_ci(values, axis=1)
     return {"mean": mean.tolist(), "ci95": half.tolist(), "per_seed": values.tolist()}

@@ -29,4 +29,4 @@ def test_cache_computes_once_and_never_reuses_stale_results(tmp_path, monkeypatc
 def test_fingerprint_covers_the_model_code():
     fp = common.model_fingerprint()
     assert len(fp) == 16 and fp == common.model_fingerprint()
-    assert {"envs", "rl", "twin", "slam.py", "physics.py", "sweep.py", "experiments"} <= set(common._MODEL_CODE)
+    assert {"envs", "rl", "twin", "slam", "rollout.py", "physics.py", "sweep.py", "experiments"} <= set(common._MODEL_CODE)

@@ -9,8 +9,13 @@ import chex
 import numpy as np
 import pytest
 
+import jax
+
 from jaxdt import cli, slam
+from jaxdt.experiments import metrics
 from jaxdt.rl import ppo
+from jaxdt.slam import algorithm
+from jaxdt.slam import fit as twin_fit
 
 TINY = dict(
     rounds=2,
@@ -27,46 +32,92 @@ TINY = dict(
 
 
 @pytest.fixture(scope="module")
-def rppo_history():
-    # the learner must compile once for every round: a new twin is new data, not a new program
-    real = ppo.make_train
-
-    def guarded(*args, **kwargs):
-        return chex.assert_max_traces(real(*args, **kwargs), n=1)
-
-    slam._CACHE.clear()
-    ppo.make_train = guarded
+def batch(tmp_path_factory):
+    """DT-PPO and DT-RPPO x 2 seeds as ONE batch of 4 runs, checkpointed every round; and the
+    single run of seed 1. Each phase must compile once for every round (a new buffer or twin
+    is new data, not a new program): the fit twice (cold first round, then warm starts)."""
+    real_train, real_fit = ppo.make_train, twin_fit.make_fit
+    ppo.make_train = lambda *a, **k: chex.assert_max_traces(real_train(*a, **k), n=1)
+    twin_fit.make_fit = lambda *a, **k: chex.assert_max_traces(real_fit(*a, **k), n=2)
+    algorithm._CACHE.clear()
+    ckpt = tmp_path_factory.mktemp("slam") / "state"
     try:
-        rppo = slam.run(slam.SlamConfig(method="dt-rppo", **{**TINY, "rounds": 3}))
-        # DT-PPO is the same program with kappa = 0 as data: still no retrace
-        dtppo = slam.run(slam.SlamConfig(method="dt-ppo", **TINY))
+        cfg = slam.SlamConfig(method="dt-rppo", **{**TINY, "rounds": 3})
+        res = slam.run(cfg, num_seeds=2, methods=("dt-ppo", "dt-rppo"), checkpoint_dir=ckpt)
     finally:
-        ppo.make_train = real
-    return rppo, dtppo
+        ppo.make_train, twin_fit.make_fit = real_train, real_fit
+        algorithm._CACHE.clear()
+    single = slam.run(slam.SlamConfig(method="dt-rppo", **{**TINY, "seed": 1}))
+    return res, single, ckpt
 
 
-def test_rounds_count_interactions_and_fill_the_buffer(rppo_history):
-    h = rppo_history[0]
+def test_rounds_count_interactions_and_fill_the_buffer(batch):
+    res = batch[0]
+    assert res.methods == ["dt-ppo", "dt-ppo", "dt-rppo", "dt-rppo"] and res.seeds == [0, 1, 0, 1]
+    h = res[2].history
     assert h["interactions"] == [20 * 2, 40 * 2, 60 * 2]  # one per UAV report per slot
     assert h["samples"][0] > 0 and h["samples"][-1] >= h["samples"][0]
     for k in ("secure_throughput", "throughput", "eavesdropped", "channel_error_db", "twin_mismatch"):
-        assert np.isfinite(h[k]).all(), k
-    assert all(m >= 0 for m in h["twin_mismatch"])
+        assert np.isfinite(res.history[k]).all() and res.history[k].shape == (4, 3), k
+    assert (res.history["twin_mismatch"] >= 0).all()
+    assert set(res.timings) == {"deploy", "fit", "train"} and res.timings["train"].shape == (3,)
 
 
-def test_more_samples_make_a_better_twin(rppo_history):
-    err = rppo_history[0]["channel_error_db"]
-    assert err[-1] < err[0]
+def test_more_samples_make_a_better_twin(batch):
+    err = batch[0].history["channel_error_db"]
+    assert (err[:, -1] < err[:, 0]).all()
 
 
-def test_dt_ppo_has_no_bonus_and_ideal_ppo_runs(rppo_history):
-    h = rppo_history[1]
-    assert len(h["secure_throughput"]) == 2
-    assert float(h["twin"].kappa) == 0.0 and float(rppo_history[0]["twin"].kappa) == 0.5
-    assert all(b == 0.0 for b in h["twin_bonus"]) and all(b > 0 for b in rppo_history[0]["twin_bonus"])
-    ideal = slam.run(slam.SlamConfig(method="ideal-ppo", **TINY))
-    assert ideal["interactions"][-1] % 2 == 0 and np.isfinite(ideal["secure_throughput"]).all()
-    s = slam.summary(h)
+def test_seed_i_of_a_batch_is_the_single_run(batch):
+    res, single = batch[0], batch[1]
+    assert single.seeds == [1] and res.seeds[3] == 1 and res.methods[3] == "dt-rppo"
+    for k in ("secure_throughput", "throughput", "eavesdropped", "reward", "samples"):
+        np.testing.assert_allclose(res.history[k][3, 0], single.history[k][0, 0], rtol=1e-4, atol=1e-5,
+                                   err_msg=k)  # fmt: skip
+    np.testing.assert_allclose(res.history["channel_error_db"][3, 0], single.history["channel_error_db"][0, 0],
+                               rtol=1e-3)  # fmt: skip
+    # the other seed is another run
+    assert res.history["secure_throughput"][2, 0] != pytest.approx(single.history["secure_throughput"][0, 0])
+
+
+def test_methods_of_a_seed_are_paired_and_differ_only_in_kappa(batch):
+    res = batch[0]
+    h = res.history
+    for s in range(2):  # round 1 deploys the same initial policy in the same world with the same keys
+        for k in ("secure_throughput", "samples", "channel_error_db"):
+            np.testing.assert_allclose(h[k][s, 0], h[k][2 + s, 0], rtol=1e-6, err_msg=k)
+    np.testing.assert_allclose(np.asarray(res.twin.kappa), [0.0, 0.0, 0.5, 0.5])
+    assert (h["twin_bonus"][:2] == 0).all() and (h["twin_bonus"][2:] > 0).all()
+
+
+def test_a_batched_run_resumes_exactly(batch, tmp_path):
+    import shutil
+
+    res, _, ckpt = batch
+    assert sorted(p.name for p in ckpt.iterdir()) == ["round-00001", "round-00002"]  # the newest two
+    shutil.copytree(ckpt / "round-00001", tmp_path / "round-00001")  # as if killed during round 3
+    cfg = slam.SlamConfig(method="dt-rppo", **{**TINY, "rounds": 3})
+    again = slam.run(cfg, num_seeds=2, methods=("dt-ppo", "dt-rppo"), checkpoint_dir=tmp_path, resume=True)
+    for k in res.history:
+        np.testing.assert_allclose(again.history[k], res.history[k], rtol=1e-6, err_msg=k)
+    for a, b in zip(jax.tree.leaves(again.policy), jax.tree.leaves(res.policy), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6)
+    with pytest.raises(ValueError, match="different configuration"):
+        slam.run(cfg, num_seeds=2, methods=("dt-rppo",), checkpoint_dir=tmp_path, resume=True)
+
+
+def test_static_scenario_fields_cannot_vary_along_the_batch():
+    with pytest.raises(ValueError, match="num_gus"):
+        slam.run(slam.SlamConfig(**TINY), num_seeds=2, scenarios=[{}, {"num_gus": 7}])
+    with pytest.raises(ValueError, match="ideal"):
+        slam.run(slam.SlamConfig(**TINY), num_seeds=2, methods=("dt-ppo", "ideal-ppo"))
+
+
+def test_dt_ppo_has_no_bonus_and_ideal_ppo_runs(batch):
+    ideal = slam.run(slam.SlamConfig(method="ideal-ppo", **TINY), num_seeds=2)
+    assert ideal.history["secure_throughput"].shape[0] == 2
+    assert ideal.history["interactions"][-1] % 2 == 0 and np.isfinite(ideal.history["secure_throughput"]).all()
+    s = metrics.summary(batch[0][0].history)
     assert set(s) == {"final_secure_throughput", "interactions_to_95pct"}
 
 
@@ -118,9 +169,9 @@ def test_cli_errors_are_one_line_and_exit_2(argv, message, capsys):
     assert message in err and "\n" not in err
 
 
-def test_twin_fidelity_reports_every_modelled_variable(rppo_history):
+def test_twin_fidelity_reports_every_modelled_variable(batch):
     cfg = slam.SlamConfig(method="dt-rppo", **TINY)
-    fid = slam.twin_fidelity(rppo_history[0], cfg, slots=20)
+    fid = metrics.twin_fidelity(batch[0][2], cfg, slots=20)
     for k in ("channel_relative_error", "demand_relative_error", "ea_motion_mean_error_m",
               "secure_throughput_real", "secure_throughput_twin", "secure_throughput_gap"):
         assert np.isfinite(fid[k]) and (k.startswith("secure_throughput_") or fid[k] >= 0), k
@@ -130,10 +181,10 @@ def test_twin_fidelity_reports_every_modelled_variable(rppo_history):
 def test_convergence_metric_has_no_edge_bias():
     x = [100 * (i + 1) for i in range(8)]
     plateau = {"interactions": x, "secure_throughput": [0, 1, 2, 3, 4, 4, 4, 4]}
-    s = slam.summary(plateau)
+    s = metrics.summary(plateau)
     assert s["final_secure_throughput"] == pytest.approx(4.0)
     assert s["interactions_to_95pct"] == 700  # trailing means 0, .5, 1, 2, 3, 3.67, 4, 4
     rising = {"interactions": x[:5], "secure_throughput": [0, 1, 2, 3, 4]}
-    assert slam.summary(rising)["interactions_to_95pct"] == 500  # defined even if still rising
-    assert np.isnan(slam.interactions_to_reach(rising, 10.0))
-    assert slam.interactions_to_reach(plateau, 2.0) == 400
+    assert metrics.summary(rising)["interactions_to_95pct"] == 500  # defined even if still rising
+    assert np.isnan(metrics.interactions_to_reach(rising, 10.0))
+    assert metrics.interactions_to_reach(plateau, 2.0) == 400

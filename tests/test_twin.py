@@ -411,6 +411,6 @@ def _posterior_case():
     h = slam.run(slam.SlamConfig(rounds=1, deploy_slots=15, twin_timesteps=800, gp_steps=5, grid_size=10,
                                  motion_capacity=16, buffer_capacity=64, scenario={"num_gus": 4, "num_uavs": 2},
                                  ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 2, "num_epochs": 1,
-                                      "hidden_sizes": [16]}, log=False))  # fmt: skip
+                                      "hidden_sizes": [16]}, log=False))[0]  # fmt: skip
     env, params = jaxdt.make("SecureUAV-v0", num_gus=4, num_uavs=2)
-    return env, params, h["twin"]
+    return env, params, h.twin

@@ -2,67 +2,51 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import hashlib
 import json
-import math
 import pathlib
 from collections.abc import Callable
 from typing import Any
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
 import jaxdt
-from jaxdt import runs, slam
+from jaxdt import rollout, runs, slam, stats
 from jaxdt.rl import ppo
 
-# two-sided 95% Student-t critical values by degrees of freedom (scipy is not a run-time dep)
-_T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262,
-        10: 2.228, 12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042}  # fmt: skip
+mean_ci = stats.mean_ci  # the experiments' seeds -> mean and 95% CI (scipy's t)
 
 
-def t95(dof: int) -> float:
-    if dof <= 0:
-        return math.nan
-    keys = sorted(_T95)
-    for k in keys:
-        if dof <= k:
-            return _T95[k]
-    return 1.96
-
-
-def mean_ci(values, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and 95% CI half-width over ``axis`` (seeds): t_{n-1} * sd / sqrt(n); 0 for one seed."""
-    v = np.asarray(values, float)
-    n = v.shape[axis]
-    mean = v.mean(axis=axis)
-    if n < 2:
-        return mean, np.zeros_like(mean)
-    half = t95(n - 1) * v.std(axis=axis, ddof=1) / math.sqrt(n)
-    return mean, half
-
-
-# repr(SlamConfig) -> history: experiments run in one process (`jaxdt reproduce all`) share the
-# DT-SLAM runs they have in common (convergence and twin train the same DT-PPO/DT-RPPO seeds).
+# (config, seeds, methods, scenarios) -> SlamResult: experiments run in one process (`jaxdt
+# reproduce all`) share the DT-SLAM batches they have in common (convergence and twin train the
+# same DT-PPO/DT-RPPO seeds).
 _SLAM_RUNS: dict = {}
 
 
-def slam_run(cfg: slam.SlamConfig) -> dict:
-    """``slam.run(cfg)``, memoised within the process; returns a shallow copy (callers pop keys)."""
-    key = repr(cfg)
-    if key not in _SLAM_RUNS:
-        _SLAM_RUNS[key] = slam.run(cfg)
-    return dict(_SLAM_RUNS[key])
+def slam_batch(cfg: slam.SlamConfig, seeds: int, methods=None, scenarios=None, cache_dir=None,
+               variants=None) -> slam.SlamResult:
+    """``slam.run(cfg, seeds, methods, scenarios, variants=)``: one batched program for every
+    seed, method and variant, memoised within the process. With ``cache_dir`` the batch
+    checkpoints every round under it and a stopped experiment resumes the batch in flight from
+    its last round."""
+    what = (repr(cfg), seeds, None if methods is None else tuple(methods), repr(scenarios), repr(variants))
+    if what not in _SLAM_RUNS:
+        kwargs = {}
+        if cache_dir is not None and cfg.method != "ideal-ppo" and (methods is None or "ideal-ppo" not in methods):
+            ckpt = pathlib.Path(cache_dir) / f"slam-{cache_key(what)}"
+            kwargs = {"checkpoint_dir": ckpt, "resume": slam.has_checkpoint(ckpt)}
+        if variants is not None:
+            kwargs["variants"] = variants
+        _SLAM_RUNS[what] = slam.run(cfg, seeds, methods, scenarios, **kwargs)
+    return _SLAM_RUNS[what]
 
 
 # the modules whose code decides a run's numbers; a cached result is reused only while they are
 # unchanged. The experiments' own code (deployment, seeds, sweeps) counts too; only plots.py, which
 # draws cached numbers and never computes them, is left out so that restyling a figure keeps the cache.
 _MODEL_CODE = (
-    "config.py", "physics.py", "rng.py", "slam.py", "sweep.py", "parallel.py", "envs", "rl", "twin",
+    "config.py", "physics.py", "rng.py", "rollout.py", "slam", "sweep.py", "parallel.py", "envs", "rl", "twin",
     "experiments",
 )  # fmt: skip
 _NOT_MODEL_CODE = ("experiments/plots.py",)
@@ -107,51 +91,6 @@ def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict
     return result
 
 
-def seed_configs(cfg: slam.SlamConfig, seeds: int) -> list[slam.SlamConfig]:
-    return [dataclasses.replace(cfg, seed=cfg.seed + s) for s in range(seeds)]
-
-
-def make_policy_fn(env, params, pcfg: ppo.PPOConfig, deterministic: bool = False):
-    """-> act(policy_actor_params, obs, key) -> env action (sampled, or the mode if deterministic)."""
-    actor, _, head = ppo.make_actor_critic(pcfg, env, params)
-
-    def act(actor_params, obs, key):
-        dist = actor.apply(actor_params, obs)
-        raw = dist.mode() if deterministic else dist.sample(seed=key)
-        return head.to_action(raw)
-
-    return act
-
-
-def deploy_traces(env, params, act, actor_params, key, slots: int) -> dict:
-    """Run a policy in an env for ``slots`` slots (auto-reset) and record what the figures need.
-
-    -> dict of arrays [slots, ...]: uav_pos [Z, 2], ea_pos [2], jam [Z], next_hop F-index [Z],
-    sent [Z], delivered, eavesdropped, secure_throughput, reward, per_uav_to_bs [Z], leak [].
-    """
-    from jaxdt.envs import actions
-
-    def slot(state, k):
-        after, new, out, extras, action, _ = slam.real_slot(env, params, act, actor_params, state, k)
-        dec = actions.decode(action, params)
-        rec = {
-            "uav_pos": new.uav_pos,
-            "ea_pos": new.ea_pos,
-            "jam": dec.jam,
-            "next_hop": jnp.argmax(dec.phi, axis=1) - (jnp.sum(dec.phi, axis=1) == 0),
-            "sent": out.sent,
-            "per_uav_to_bs": out.sent * dec.phi[:, 0],
-            "collected_per_uav": jnp.sum(out.collected, axis=0),
-            **{k: extras[k] for k in ("throughput", "eavesdropped", "secure_throughput", "reward")},
-        }
-        return after, rec
-
-    _, state = env.reset(key, params)
-    run_fn = jax.jit(lambda s, k: jax.lax.scan(slot, s, jax.random.split(k, slots)))
-    _, traces = run_fn(state, jax.random.fold_in(key, 1))
-    return jax.tree.map(np.asarray, traces)
-
-
 def evaluate_run(cfg: slam.SlamConfig, checkpoint: pathlib.Path, slots: int = 200, seed: int = 123) -> dict:
     """Deploy a saved run's policy in the real env (fresh key) and summarise it."""
     obs_kind = "ideal" if cfg.method == "ideal-ppo" else "partial"
@@ -161,8 +100,8 @@ def evaluate_run(cfg: slam.SlamConfig, checkpoint: pathlib.Path, slots: int = 20
     _, st = env.reset(jax.random.PRNGKey(0), params)
     like = ppo.init_actor_critic(jax.random.PRNGKey(0), actor, critic, env.get_obs(st, params))
     policy = runs.load_params(checkpoint, like)
-    act = make_policy_fn(env, params, pcfg)
-    tr = deploy_traces(env, params, act, policy["actor"], jax.random.PRNGKey(seed), slots)
+    act = ppo.make_policy_act(pcfg, env, params)
+    tr = rollout.deploy_traces(env, params, act, policy["actor"], jax.random.PRNGKey(seed), slots)
     return {
         "slots": slots,
         "secure_throughput": float(tr["secure_throughput"].mean()),

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import pathlib
 
 import numpy as np
 
 from jaxdt import slam
-from jaxdt.experiments import common, plots
+from jaxdt.experiments import common, metrics, plots
 
 LONG = 100  # the long Ideal PPO run: this many times the DT methods' real-interaction budget
 
@@ -28,21 +29,18 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     seeds = seeds or (1 if quick else 5)
     folder = common.experiment_dir(out, name, quick)
     base = base_config(quick)
-    results = {}
-    for method in slam.METHODS:
-        cfg = dataclasses.replace(base, method=method)
-        hist = [common.slam_run(c) for c in common.seed_configs(cfg, seeds)]
-        for h in hist:
-            for k in ("policy", "buffer", "twin"):
-                h.pop(k, None)
-        results[method] = hist
+    cache = pathlib.Path(out) / ".cache" / (name + ("-quick" if quick else ""))
+    # DT-PPO and DT-RPPO, every seed, in one batched program (paired: a seed's runs share their
+    # world, keys and initial policy); Ideal PPO's seeds in another
+    dt = common.slam_batch(base, seeds, slam.DT_METHODS, cache_dir=cache)
+    results = {m: [r.history for r in dt.of(m)] for m in slam.DT_METHODS}
+    ideal = common.slam_batch(dataclasses.replace(base, method="ideal-ppo"), seeds)
+    results["ideal-ppo"] = [r.history for r in ideal.runs()]
     # Ideal PPO at equal real interactions learns little; how many does it need? Train it longer
     # (LONG x the budget) and find where it reaches the DT methods' final throughput.
     factor = 2 if quick else LONG
     long_cfg = dataclasses.replace(base, method="ideal-ppo", ideal_steps=factor * base.rounds * base.deploy_slots)
-    longs = [slam.run(c) for c in common.seed_configs(long_cfg, seeds)]
-    for h in longs:
-        h.pop("policy", None)
+    longs = [r.history for r in common.slam_batch(long_cfg, seeds).runs()]
     return report(folder, base, results, longs, factor)
 
 
@@ -56,19 +54,19 @@ def report(folder, base: slam.SlamConfig, results: dict, longs: list, factor: in
         ys = np.stack([np.interp(grid, h["interactions"], h["secure_throughput"]) for h in hs])
         mean, half = common.mean_ci(ys)
         curves[method] = {"mean": mean, "ci95": half}
-        s = [slam.summary(h) for h in hs]
+        s = [metrics.summary(h) for h in hs]
         fin = common.mean_ci([x["final_secure_throughput"] for x in s])
         reach = common.mean_ci([x["interactions_to_95pct"] for x in s])
         summary[method] = {"final_secure_throughput": float(fin[0]), "final_ci95": float(fin[1]),
                            "interactions_to_95pct": float(reach[0]), "interactions_ci95": float(reach[1]),
                            "seeds": len(hs)}  # fmt: skip
     window = max(3, len(longs[0]["interactions"]) // 50)
-    own = [float(slam.trailing_mean(h["secure_throughput"], window)[-1]) for h in longs]
+    own = [float(metrics.trailing_mean(h["secure_throughput"], window)[-1]) for h in longs]
     ideal_long = {"interactions": longs[0]["interactions"][-1], "factor": factor, "window_updates": window,
                   "final_secure_throughput": common.mean_ci(own)[0], "final_ci95": common.mean_ci(own)[1]}  # fmt: skip
     for m in ("dt-rppo", "dt-ppo"):
         level = summary[m]["final_secure_throughput"]
-        hits = [slam.interactions_to_reach(h, level, window) for h in longs]
+        hits = [metrics.interactions_to_reach(h, level, window) for h in longs]
         ideal_long[f"interactions_to_reach_{m}_final"] = hits  # NaN: never within the long budget
     summary["ideal-ppo-long"] = ideal_long
     common.save(folder, "convergence", {"grid": grid, "curves": curves, "summary": summary, "runs": results,
@@ -86,7 +84,7 @@ def report(folder, base: slam.SlamConfig, results: dict, longs: list, factor: in
            title="Convergence: Ideal PPO vs DT-PPO vs DT-RPPO")  # fmt: skip
     ax.legend()
     x_long = np.asarray(longs[0]["interactions"], float)
-    y_long = np.stack([slam.trailing_mean(h["secure_throughput"], window) for h in longs])
+    y_long = np.stack([metrics.trailing_mean(h["secure_throughput"], window) for h in longs])
     mean, half = common.mean_ci(y_long)
     plots.band(ax2, x_long, mean, half, f"ideal-ppo, {factor}x budget (n={len(longs)})", plots.COLORS["ideal-ppo"])
     for m in ("dt-rppo", "dt-ppo"):

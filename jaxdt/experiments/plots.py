@@ -38,17 +38,29 @@ def lines_figure(values, lines: dict, metrics, xlabel: str, path: pathlib.Path, 
     return path
 
 
-def training_curves(history: dict, path: pathlib.Path) -> pathlib.Path:
-    """One run: real secure throughput vs interactions (+ twin channel error when present)."""
-    has_err = bool(history.get("channel_error_db"))
+def training_curves(histories, path: pathlib.Path) -> pathlib.Path:
+    """Real secure throughput vs interactions (+ twin channel error when present), of one run
+    (a history dict) or of several seeds (a list: mean and 95% CI band, labelled n=...)."""
+    from jaxdt.stats import mean_ci
+
+    hs = [histories] if isinstance(histories, dict) else list(histories)
+    first = hs[0]
+    has_err = bool(first.get("channel_error_db"))
     fig, axes = plt.subplots(1, 2 if has_err else 1, figsize=(11 if has_err else 6, 4), squeeze=False)
     ax = axes[0, 0]
-    ax.plot(history["interactions"], history["secure_throughput"], "o-", color=COLORS.get(history["method"]))
-    ax.set(xlabel="real interactions", ylabel="secure throughput (Mbit/slot)", title=history["method"])
+    x = np.asarray(first["interactions"], float)
+    label = f"{first['method']} (n={len(hs)})"
+    mean, half = mean_ci([h["secure_throughput"] for h in hs])
+    band(ax, x, mean, half, label, COLORS.get(first["method"]))
+    ax.set(xlabel="real interactions", ylabel="secure throughput (Mbit/slot)",
+           title=f"{first['method']}: training deployments")  # fmt: skip
+    ax.legend()
     if has_err:
         ax = axes[0, 1]
-        ax.plot(history["samples"], history["channel_error_db"], "s-")
+        mean, half = mean_ci([h["channel_error_db"] for h in hs])
+        band(ax, np.mean([h["samples"] for h in hs], axis=0), mean, half, label, COLORS.get(first["method"]))
         ax.set(xlabel="|M| (fusion-buffer samples)", ylabel="channel-map error (dB)", title="twin fidelity")
+        ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

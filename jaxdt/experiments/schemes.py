@@ -9,14 +9,15 @@
 
 from __future__ import annotations
 
-import dataclasses
+import pathlib
 
 import jax
 import numpy as np
 
 import jaxdt
-from jaxdt import slam
+from jaxdt import rollout, slam
 from jaxdt.experiments import common, plots
+from jaxdt.rl import ppo
 
 SCHEMES = ("mode_switching", "fixed_jamming", "no_jamming")
 
@@ -28,24 +29,28 @@ def base_config(quick: bool) -> slam.SlamConfig:
     return slam.SlamConfig(rounds=8, deploy_slots=100, twin_timesteps=100_000)
 
 
-# (config, slots) -> traces: schemes, uav-throughput and trajectories share their trainings when
-# run in one process (`jaxdt reproduce all`), instead of training every scheme and seed 3 times.
+# (config, seeds, slots) -> traces: schemes, uav-throughput and trajectories share one batch
+# (every scheme x seed) when run in one process (`jaxdt reproduce all`).
 _TRACES: dict = {}
 
 
-def train_and_trace(base: slam.SlamConfig, scheme: str, seeds: int, slots: int) -> list[dict]:
-    """DT-RPPO under one scheme per seed, then a deployment of ``slots`` slots in the real env."""
-    traces = []
-    for cfg in common.seed_configs(dataclasses.replace(base, scenario={**base.scenario, "jam_scheme": scheme}), seeds):
-        memo = (repr(cfg), slots)
-        if memo not in _TRACES:
-            hist = slam.run(cfg)
-            env, params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
-            act = common.make_policy_fn(env, params, cfg.ppo_config(cfg.twin_timesteps))
-            _TRACES[memo] = common.deploy_traces(env, params, act, hist["policy"]["actor"],
-                                                 jax.random.PRNGKey(1000 + cfg.seed), slots)  # fmt: skip
-        traces.append(_TRACES[memo])
-    return traces
+def train_and_trace(base: slam.SlamConfig, seeds: int, slots: int, cache_dir=None) -> dict[str, list[dict]]:
+    """DT-RPPO under every scheme and seed in one batched program (the schemes are data: a
+    variant each), then each final policy deployed for ``slots`` real slots (one vmapped
+    program). -> {scheme: [traces per seed]}."""
+    memo = (repr(base), seeds, slots)
+    if memo not in _TRACES:
+        variants = [{"jam_scheme": s} for s in SCHEMES]
+        res = common.slam_batch(base, seeds, ["dt-rppo"], variants=variants, cache_dir=cache_dir)
+        env, _ = jaxdt.make("SecureUAV-v0", **base.scenario)
+        params = jax.tree.map(lambda *xs: jax.numpy.stack(xs), *[
+            env.make_params(base.scenario_config().replace(**v)) for v in res.variants])  # fmt: skip
+        act = ppo.make_policy_act(base.ppo_config(base.twin_timesteps), env, env.default_params)
+        keys = jax.numpy.stack([jax.random.PRNGKey(1000 + s) for s in res.seeds])
+        tr = rollout.deploy_traces_batch(env, params, act, res.policy["actor"], keys, slots)
+        _TRACES[memo] = {s: [jax.tree.map(lambda a, i=i: a[i], tr) for i in range(len(res))
+                             if res.variants[i]["jam_scheme"] == s] for s in SCHEMES}  # fmt: skip
+    return _TRACES[memo]
 
 
 def cumulative_average(x: np.ndarray) -> np.ndarray:
@@ -59,7 +64,9 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     folder = common.experiment_dir(out, name, quick)
     base = base_config(quick)
     wanted = SCHEMES if name != "uav-throughput" else ("mode_switching", "no_jamming")
-    traces = {s: train_and_trace(base, s, seeds, slots) for s in wanted}
+    cache = pathlib.Path(out) / ".cache" / ("schemes" + ("-quick" if quick else ""))
+    trained = train_and_trace(base, seeds, slots, cache)
+    traces = {s: trained[s] for s in wanted}
     result = {"config": base, "seeds": seeds, "slots": slots}
     if name == "schemes":
         fig, ax = plots.plt.subplots(figsize=(6.5, 4))
@@ -70,6 +77,7 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
                          "secure_throughput": float(np.mean([t["secure_throughput"].mean() for t in trs])),
                          "jamming_fraction": float(np.mean([t["jam"].mean() for t in trs]))}  # fmt: skip
         ax.set(xlabel="time slot", ylabel="cumulative average reward", title="Jamming schemes (DT-RPPO)")
+        ax.legend()
     elif name == "uav-throughput":
         fig, axes = plots.plt.subplots(1, 2, figsize=(11, 4), sharey=True)
         for ax, (s, trs) in zip(axes, traces.items()):

@@ -7,8 +7,8 @@
 num-gus: each point trains the method, deploys the final policy in the real env and averages
 over seeds (mean, 95% CI). Ideal PPO trains in the real env, so its GU counts x seeds are one
 compiled ``jaxdt.sweep`` (GUs padded to the largest count), at the DT methods' real-interaction
-budget and at 100x it; DT-SLAM's rounds refit GPs on the host, so its runs go one (method, GU
-count, seed) at a time, each result cached on disk.
+budget and at 100x it; DT-PPO and DT-RPPO at one GU count, every seed, are one batched DT-SLAM
+program (the number of GUs fixes shapes, so each count is its own batch), cached on disk.
 
 jamming-power compares jamming schemes, not learning methods: its 3 schemes x 5 powers x seeds
 policies are trained by PPO directly in the real env, all in ONE compiled program
@@ -23,34 +23,41 @@ import math
 import pathlib
 
 import jax
+import jax.numpy as jnp
 
 import jaxdt
-from jaxdt import parallel, slam, sweep
+from jaxdt import parallel, rollout, slam, sweep
 from jaxdt.experiments import common, plots
 from jaxdt.experiments.convergence import LONG, base_config
+from jaxdt.rl import ppo
 
 
-def final_deployment(cfg: slam.SlamConfig, slots: int, cache_dir=None, lookup_only: bool = False) -> dict | None:
-    """Train ``cfg`` by its method, deploy the final policy for ``slots`` real slots -> means.
-    Cached under ``cache_dir`` (see ``common.cached``); ``lookup_only``: None if not cached."""
-    compute = (lambda: None) if lookup_only else (lambda: _final_deployment(cfg, slots))
-    return common.cached(cache_dir, ("final_deployment", cfg, slots), compute)
+def dt_point(cfg: slam.SlamConfig, seeds: int, slots: int, cache_dir=None, lookup_only: bool = False):
+    """DT-PPO and DT-RPPO at one scenario, every seed, in one batched program; each final
+    policy deployed for ``slots`` real slots (one vmapped program). -> {method: [per seed
+    {metric: mean}]}. Cached under ``cache_dir`` (``common.cached``); the batch in flight
+    checkpoints every round there too. ``lookup_only``: None if not cached."""
+    compute = (lambda: None) if lookup_only else (lambda: _dt_point(cfg, seeds, slots, cache_dir))
+    return common.cached(cache_dir, ("dt_point", cfg, seeds, slots), compute)
 
 
-def _final_deployment(cfg: slam.SlamConfig, slots: int) -> dict:
-    hist = slam.run(cfg)
-    obs = "ideal" if cfg.method == "ideal-ppo" else "partial"
-    env, params = jaxdt.make("SecureUAV-v0", observation=obs, **cfg.scenario)
-    act = common.make_policy_fn(env, params, cfg.ppo_config(cfg.twin_timesteps))
-    tr = common.deploy_traces(env, params, act, hist["policy"]["actor"], jax.random.PRNGKey(77 + cfg.seed), slots)
-    return {k: float(tr[k].mean()) for k in ("secure_throughput", "throughput", "eavesdropped")}
+def _dt_point(cfg: slam.SlamConfig, seeds: int, slots: int, cache_dir) -> dict:
+    res = common.slam_batch(cfg, seeds, slam.DT_METHODS, cache_dir=cache_dir)
+    env, params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
+    act = ppo.make_policy_act(cfg.ppo_config(cfg.twin_timesteps), env, params)
+    stacked = jax.tree.map(lambda a: jnp.stack([a] * len(res)), params)
+    keys = jnp.stack([jax.random.PRNGKey(77 + s) for s in res.seeds])
+    tr = rollout.deploy_traces_batch(env, stacked, act, res.policy["actor"], keys, slots)
+    keys_ = ("secure_throughput", "throughput", "eavesdropped")
+    return {m: [{k: float(tr[k][i].mean()) for k in keys_} for i in range(len(res)) if res.methods[i] == m]
+            for m in slam.DT_METHODS}  # fmt: skip
 
 
 def ideal_sweep(cfg: slam.SlamConfig, field: str, values: list, seeds: int, slots: int, cache_dir=None):
-    """Ideal PPO (``slam.run_ideal``'s learner and budget) for every value x seed in ONE compiled
+    """Ideal PPO (``SlamConfig.ideal_learner``'s learner and budget) for every value x seed in ONE compiled
     program (``jaxdt.sweep``; GU counts padded), each final policy deployed for ``slots`` real
     slots; cached like the DT runs. -> (deployed stats per metric, the sweep's timings)."""
-    pc = slam.ideal_ppo_config(cfg)
+    pc = cfg.ideal_learner()
     skip = ("total_timesteps", "log_info_keys")
     scfg = sweep.SweepConfig(
         grid={field: values}, seeds=seeds, scenario={**cfg.scenario, "observation": "ideal"},
@@ -125,10 +132,11 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None, ca
             continue
         per_value = []
         for v in values:
-            c = dataclasses.replace(cfg, scenario={**cfg.scenario, field: v})
-            runs_ = [final_deployment(s, slots, cache, lookup_only=cached_only) for s in common.seed_configs(c, seeds)]
-            result["missing"] += [{"method": label, field: v, "seed": s} for s, r in enumerate(runs_) if r is None]
-            per_value.append(None if any(r is None for r in runs_) else runs_)
+            c = dataclasses.replace(base, scenario={**base.scenario, field: v})
+            point = dt_point(c, seeds, slots, cache, lookup_only=cached_only)
+            if point is None:
+                result["missing"] += [{"method": label, field: v, "seed": s} for s in range(seeds)]
+            per_value.append(None if point is None else point[cfg.method])
         line, raw = {}, {}
         for m in metrics:
             stats = [common.mean_ci([r[m] for r in rs]) if rs else (math.nan, math.nan) for rs in per_value]

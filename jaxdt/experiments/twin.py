@@ -10,6 +10,7 @@ the paper's relative error.
 from __future__ import annotations
 
 import dataclasses
+import pathlib
 import time
 
 import jax
@@ -17,8 +18,9 @@ import numpy as np
 
 import jaxdt
 from jaxdt import slam
-from jaxdt.experiments import common, plots
+from jaxdt.experiments import common, metrics, plots
 from jaxdt.experiments.convergence import base_config
+from jaxdt.slam.fit import channel_error_db
 from jaxdt.twin import buffer as fusion
 
 
@@ -39,7 +41,7 @@ def dnn_curve(buf, sizes, area_size: float, grid: int, real_params, quick: bool)
         out["fit_s"].append(time.perf_counter() - t0)
         out["samples"].append(int(keep.sum()))
         twin = TwinModel(channel=cmap, motion=None, demand=None)
-        out["channel_error_db"].append(slam.channel_error_db(twin, real_params, jax.random.PRNGKey(5)))
+        out["channel_error_db"].append(float(channel_error_db(twin, real_params, jax.random.PRNGKey(5))))
     return out
 
 
@@ -50,15 +52,17 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     curves = {}
     buffers = []
     fidelity = {}
+    res = common.slam_batch(base, seeds, slam.DT_METHODS,
+                            cache_dir=pathlib.Path(out) / ".cache" / ("convergence" + ("-quick" if quick else "")))
     for label, method in (("GPR", "dt-ppo"), ("GPR w. Robust", "dt-rppo")):
-        cfgs = common.seed_configs(dataclasses.replace(base, method=method), seeds)
-        hs = [common.slam_run(c) for c in cfgs]
-        fid = [slam.twin_fidelity(h, c, slots=40 if quick else 200) for h, c in zip(hs, cfgs)]
+        cfg = dataclasses.replace(base, method=method)
+        rs = res.of(method)
+        fid = [metrics.twin_fidelity(r, cfg, slots=40 if quick else 200) for r in rs]
         fidelity[label] = {k: {"mean": float(common.mean_ci([f[k] for f in fid])[0]),
                                "ci95": float(common.mean_ci([f[k] for f in fid])[1])} for k in fid[0]}  # fmt: skip
         if method == "dt-ppo":
-            buffers = [h["buffer"] for h in hs]
-        curves[label] = {k: np.mean([h[k] for h in hs], axis=0) for k in ("samples", "fit_s", "channel_error_db")}
+            buffers = [r.buffer for r in rs]
+        curves[label] = {k: np.mean([r.history[k] for r in rs], axis=0) for k in ("samples", "fit_s", "channel_error_db")}
     env, real_params = jaxdt.make("SecureUAV-v0", **base.scenario)
     sizes = [int(s) for s in curves["GPR"]["samples"]]
     d = [dnn_curve(b, sizes, env.cfg.area_size, base.grid_size, real_params, quick) for b in buffers]

@@ -629,3 +629,11 @@ __all__ = [
     "make_train",
     "ppo_loss",
 ]
+
+
+def make_policy_act(config: PPOConfig, env, env_params, deterministic: bool = False):
+    """The deployed policy of a network ``make_train`` trains: ``rollout.PolicyAct``."""
+    from jaxdt.rollout import PolicyAct
+
+    actor, _, head = make_actor_critic(config, env, env_params)
+    return PolicyAct(actor, head, deterministic)

@@ -42,6 +42,7 @@ import jaxdt
 from jaxdt.envs.views import FollowerView, LeaderView
 from jaxdt.rl import ppo
 from jaxdt.rl.networks import Actor
+from jaxdt.rollout import PolicyAct
 
 LOG_KEYS = ("leader_reward", "ea_reward", "secure_throughput", "eavesdropped")
 
@@ -109,23 +110,6 @@ class StackelbergConfig:
 
 
 # --- policies as functions of (params, obs, key) ------------------------------------------------
-@dataclass(frozen=True)
-class PolicyAct:
-    """``act(actor_params, obs, key) -> env action``: a PPO actor, sampled or at its mode.
-
-    Hashable by value, so views built from equal configurations share compiled code.
-    """
-
-    actor: Actor
-    head: Any
-    deterministic: bool = False
-
-    def __call__(self, actor_params, obs, key):
-        dist = self.actor.apply(actor_params, obs)
-        raw = dist.mode() if self.deterministic else dist.sample(seed=key)
-        return self.head.to_action(raw)
-
-
 def policy_act(pcfg: ppo.PPOConfig, action_space, deterministic: bool) -> PolicyAct:
     from jaxdt.rl.distributions import make_distribution_head
 
