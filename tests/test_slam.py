@@ -6,10 +6,9 @@ from __future__ import annotations
 import json
 
 import chex
+import jax
 import numpy as np
 import pytest
-
-import jax
 
 from jaxdt import cli, slam
 from jaxdt.experiments import metrics
