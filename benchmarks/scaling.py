@@ -5,7 +5,8 @@
 
 Measures, in one run on the same machine (ratios are what matter: machines are noisy):
   * env stepping (SecureUAV-v0, random valid actions) with the batch on 1 device vs sharded over
-    2 host devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2``: one device per core);
+    2 host devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2``: two logical devices
+    on the same cores);
   * PPO training (``make_train(mesh=...)``, envs and minibatches sharded, gradients all-reduced
     by XLA) on 1 vs 2 devices, same global batch;
   * the same training in 2 processes of 1 device each (``jax.distributed`` on 127.0.0.1, gloo

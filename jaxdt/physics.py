@@ -4,8 +4,8 @@ Every function is pure and works on one environment (vmap adds batch axes). Shap
 Q = GUs, Z = LE-UAVs, F = Z + 1 nodes (index 0 = the BS, index f >= 1 = UAV f-1).
 G2U arrays are receiver-major, [Z, Q] (or [R, Q] for R receivers): entry [z, q] is the paper's
 x_{q,z}, R_{q,z}, |h_{q,z}|^2. With the GUs on the minor axis XLA's CPU backend vectorises the
-per-link arithmetic and the sums over GUs; [Q, Z] (3 UAVs minor) ran 3-4x slower per element
-under vmap, and the whole default step 1.2x slower (docs/PERFORMANCE.md).
+per-link arithmetic and the sums over GUs; [Q, Z] (3 UAVs minor) wastes most of each SIMD
+register and makes those sums strided (measured slower; docs/PERFORMANCE.md).
 Units: metres, seconds, watts, Mbit, Mbit/s. Interpretations of the paper are in docs/MODEL.md
 (cited here as [I-n]).
 """
@@ -39,7 +39,7 @@ def planar_squared_distance(a: jax.Array, b: jax.Array) -> jax.Array:
 
     Per coordinate rather than (a[:, None] - b[None]) reduced over a trailing axis of 2: XLA's
     CPU backend runs [A, B] planes far faster than a 4-D broadcast reduced over pairs under vmap
-    (measured: the best response's path loss ~2x; the same floats, x^2 + y^2 either way).
+    (measured; docs/PERFORMANCE.md). The same floats, x^2 + y^2 either way.
     """
     dx = a[:, 0, None] - b[None, :, 0]
     dy = a[:, 1, None] - b[None, :, 1]
@@ -56,7 +56,7 @@ def squared_distance(a: jax.Array, b: jax.Array, dz: jax.Array) -> jax.Array:
 def large_scale_gain_db(d2: jax.Array, ref_gain_db: jax.Array, alpha: jax.Array) -> jax.Array:
     """beta = omega_0 d^-alpha in dB (3), from the squared distance.
 
-    Written as omega_0[dB] - 10 alpha/2 log10(d^2): XLA's CPU pow is ~10x slower than log.
+    Written as omega_0[dB] - 10 alpha/2 log10(d^2): XLA's CPU pow is much slower than log.
     """
     return ref_gain_db - 0.5 * alpha * linear_to_db(d2)
 
@@ -65,7 +65,8 @@ def large_scale_gain(d2: jax.Array, ref_gain_db: jax.Array, alpha: jax.Array) ->
     """beta = omega_0 d^-alpha (3), linear, from the squared distance: exp(ln omega_0 - alpha/2 ln d^2).
 
     The same law as ``large_scale_gain_db`` without the round trip through dB: one multiply-add
-    between the log and the exp (the best response's candidates: 1.16x faster).
+    between the log and the exp (measured faster for the best response's candidates;
+    docs/PERFORMANCE.md).
     """
     return jnp.exp(ref_gain_db * LN10_OVER_10 - 0.5 * alpha * jnp.log(d2))
 
@@ -128,7 +129,7 @@ def u2u_gain(
 def rate_mbps(signal: jax.Array, noise_plus_interference: jax.Array, bandwidth_hz: jax.Array) -> jax.Array:
     """B log2(1 + SINR) in Mbit/s; the paper's log(.) is read as Shannon's log2 [I-1]."""
     # log1p / ln 2 rather than log2(1 + .): XLA's CPU backend has no fused log2 (its YNN
-    # fusions split it into a pass of its own); the best response's candidates ran 1.35x faster
+    # fusions split it into a pass of its own), so log1p keeps the candidates' evaluation fused
     return (bandwidth_hz * 1e-6 / LN2) * jnp.log1p(signal / noise_plus_interference)
 
 
@@ -155,8 +156,7 @@ def _same_channel(rx: jax.Array, channels: jax.Array) -> jax.Array:
 
     Both products as broadcast-and-reduce with N (GUs) on the minor axis: under vmap a matmul
     is a batch of [C, 30] x [30, 3] products, which XLA's CPU dot runs one small matrix at a
-    time (the whole default step: 138k vs 134k steps/s with the second product as a matmul,
-    133k as a gather; docs/PERFORMANCE.md)."""
+    time (measured faster than a matmul or a gather for the second product; docs/PERFORMANCE.md)."""
     power = jnp.sum(rx[..., None, :] * channels, axis=-1)  # [..., K]
     return jnp.sum(power[..., :, None] * channels, axis=-2)
 
@@ -220,7 +220,7 @@ def eavesdropper_u2u_rates(
 
     phi: [Z, F] (one-hot rows or zero, by (1)); gain_e: [Z, ...] |h_{z,e}|^2 (LoS); jamming: [...]
     ``jamming_at_eavesdropper``. Trailing axes are EA positions: with the 3 UAVs leading, the
-    best response's candidates are the minor (vectorised) axis; [C, Z] ran the U2U part 2x slower.
+    best response's candidates are the minor (vectorised) axis ([C, Z] puts the 3 UAVs there).
     """
     tail = (1,) * (gain_e.ndim - 1)
     rx = p_uav * gain_e  # [Z, ...]

@@ -156,10 +156,9 @@ class SecureUAV(Environment):
         q, z = self.cfg.num_gus, self.cfg.num_uavs
         arrivals = sample_arrivals(k_a, self.arrival_rate(state, params), params, max_arrivals(self.cfg))
         # Materialise the draws: otherwise XLA fuses the normals' transform into the consumers of
-        # their transposed [Q, Z, 2] layout (the channel gains), an unvectorised loop that cost
-        # 17% of a step (benchmarks/profile_step.py; 84k -> 110k steps/s with it, 1,024 envs on 2
-        # host devices, docs/PERFORMANCE.md). Materialised as receiver-major planes; the
-        # [Q, Z, 2] view below is only indexing, which XLA folds into the consumers.
+        # their transposed [Q, Z, 2] layout (the channel gains), an unvectorised loop (measured
+        # much faster with the barrier; docs/PERFORMANCE.md). Materialised as receiver-major
+        # planes; the [Q, Z, 2] view below is only indexing, which XLA folds into the consumers.
         (re, im), arrivals = jax.lax.optimization_barrier((link_fading_normals(k_f, q, z), arrivals))
         return Exogenous(
             fading_uav=jnp.stack([re[:z].T, im[:z].T], axis=-1),

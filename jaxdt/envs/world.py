@@ -82,8 +82,7 @@ def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Ar
     Up to ``FULL_UNROLL`` terms (the default scenario: 43) the recursion is unrolled into one fused
     loop over the GUs, and the pmf runs as two interleaved chains, pmf(k) = pmf(k-2) rate^2 /
     (k (k-1)): the serial pmf(k-1) rate / k made each GU wait on a multiply and a divide per term.
-    Measured under vmap (1,024 envs, one device): 1.33 us per env as a ``fori_loop`` (unroll 8),
-    0.41 unrolled, 0.35 with the two chains (0.60 vs 0.35 in another run).
+    Both measured faster under vmap than a rolled loop and one chain (docs/PERFORMANCE.md).
     """
     def body(k, carry):
         pmf, cdf, count = carry

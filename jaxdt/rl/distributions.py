@@ -86,9 +86,9 @@ class SmallCategorical(distrax.Categorical):
     Why not distrax's own: it normalises the logits with ``jax.nn.log_softmax`` when it is
     built and again in ``entropy``. Here those are reductions over a trailing axis of 2-4 (the
     30 GU-association heads of 4 choices, mode, next hop), which XLA's CPU backend runs far below
-    its peak: they were ~15% of a PPO training step on SecureUAV-v0. Unrolling the max and the
-    sum into elementwise ops over the n category slices, and normalising once, makes training
-    ~12% faster (docs/PERFORMANCE.md). Everything else (sampling, ``log_prob``, ``mode``, KL) is
+    its peak, and a large share of a PPO training step on SecureUAV-v0. Unrolling the max and the
+    sum into elementwise ops over the n category slices, and normalising once, measured faster
+    (docs/PERFORMANCE.md). Everything else (sampling, ``log_prob``, ``mode``, KL) is
     distrax's code, run on these normalised logits; tests/test_distributions.py checks every
     method against ``distrax.Categorical``.
     """
