@@ -1,0 +1,90 @@
+"""Where a result came from: the code's commit and the library versions, stamped into result JSON.
+
+A committed number is only checkable against the code and libraries that produced it, so every
+result file records ``commit`` (git HEAD of the checkout jaxdt is imported from, with ``dirty``
+when tracked files differ from it), ``versions`` of the numerical stack, the Python version, and
+the run's ``config``, ``seeds`` and ``wall_s`` (``stamp``). Nothing here needs git: outside a
+checkout (an installed wheel) or without a git binary, the commit is ``"unknown"``.
+"""
+
+from __future__ import annotations
+
+import functools
+import pathlib
+import platform
+import subprocess
+from importlib import metadata
+from typing import Any
+
+PACKAGES = ("jax", "jaxlib", "flax", "optax", "tinygp", "distrax", "numpy", "scipy")
+
+# the checkout jaxdt is imported from (jaxdt/..); only trusted if git says it is a repo's top level
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _git(*args: str, cwd: pathlib.Path = ROOT) -> str | None:
+    """``git args`` in ``cwd`` -> stripped stdout, or None when git is missing or fails."""
+    try:
+        done = subprocess.run(
+            ["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10, check=True
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip()
+
+
+def git_state(root: pathlib.Path = ROOT) -> dict:
+    """``{"commit": HEAD sha or "unknown", "dirty": bool or None}`` of the checkout at ``root``.
+
+    Only a checkout whose top level is ``root`` counts: a jaxdt installed into a virtual
+    environment that itself lies inside some git repository must not report that repository's
+    commit. dirty: tracked files modified against HEAD (untracked files, such as run outputs,
+    do not count); None when the commit is unknown.
+    """
+    top = _git("rev-parse", "--show-toplevel", cwd=root)
+    if top is None or pathlib.Path(top).resolve() != pathlib.Path(root).resolve():
+        return {"commit": "unknown", "dirty": None}
+    commit = _git("rev-parse", "HEAD", cwd=root)
+    if not commit:
+        return {"commit": "unknown", "dirty": None}
+    status = _git("status", "--porcelain", "--untracked-files=no", cwd=root)
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
+
+
+def _version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+@functools.cache  # installed versions do not change within a process
+def versions() -> dict[str, str | None]:
+    """``{package: installed version or None}`` for ``PACKAGES`` (importlib.metadata, no import)."""
+    return {name: _version(name) for name in PACKAGES}
+
+
+def provenance(root: pathlib.Path = ROOT) -> dict:
+    """``{"commit", "dirty", "versions": {jax, jaxlib, flax, optax, tinygp, distrax, numpy, scipy},
+    "python", "jaxdt"}``: read fresh for the commit (a long run may outlive a commit)."""
+    return {
+        **git_state(root),
+        "versions": dict(versions()),
+        "python": platform.python_version(),
+        "jaxdt": _version("jaxdt"),
+    }
+
+
+def stamp(result: dict, config: Any, seeds: Any, wall_s: float, root: pathlib.Path = ROOT) -> dict:
+    """A copy of ``result`` with ``provenance()`` and the run's ``config`` (a dataclass, dict or
+    anything ``runs.to_jsonable`` takes), ``seeds`` (a count or list) and ``wall_s`` (seconds)
+    added; the stamp's keys win over same-named keys of ``result``."""
+    from jaxdt import runs
+
+    return {
+        **result,
+        **provenance(root),
+        "config": runs.to_jsonable(config),
+        "seeds": runs.to_jsonable(seeds),
+        "wall_s": float(wall_s),
+    }

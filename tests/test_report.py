@@ -1,0 +1,135 @@
+"""jaxdt report: tables rendered from result JSON, written between markers, and checked; and
+the provenance every result file carries."""
+
+import json
+import pathlib
+import subprocess
+
+import pytest
+
+from jaxdt import provenance
+from jaxdt.experiments import report, stats
+
+
+def _result(commit="0123456789abcdef", diff=0.3):
+    b = [4.0, 4.2, 3.9, 4.1]
+    a = [x + diff + 0.01 * i for i, x in enumerate(b)]
+    claims = [
+        {**stats.paired(a, b, claim="RPPO +8.6% secure throughput", metric="secure_throughput",
+                        a_name="dt-rppo", b_name="dt-ppo"), "paper": "+8.6%"},
+        {**stats.paired(b, b, claim="a | b claim", metric="m", a_name="x", b_name="y"),
+         "paper": "x > y"},
+    ]  # fmt: skip
+    eval_ = {"greedy": {"mean": 4.25, "ci95": 0.125}, "sampled": {"mean": 4.0, "ci95": 0.5}}
+    return {
+        "commit": commit, "dirty": False, "versions": {"jax": "0"}, "seeds": 4, "wall_s": 90.0,
+        "methods": {"dt-ppo": {"eval": eval_}, "dt-rppo": {"eval": {**eval_, "gap": eval_["greedy"]}}},
+        "claims": claims,
+    }  # fmt: skip
+
+
+@pytest.fixture
+def docs(tmp_path):
+    results = tmp_path / "docs" / "results"
+    results.mkdir(parents=True)
+    (results / "convergence.json").write_text(json.dumps(_result()))
+    (results / "schemes.json").write_text(
+        json.dumps({**_result("fedcba9876543210", -0.5), "dirty": True})
+    )
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\nintro\n\n{report.BEGIN}\nold\n{report.END}\n\nafter\n")
+    results_md = tmp_path / "docs" / "RESULTS.md"
+    results_md.write_text(f"# R\n{report.BEGIN}{report.END}\ntail\n")
+    return readme, results_md, results
+
+
+def test_render_is_deterministic_with_fixed_decimals(docs):
+    _, _, results = docs
+    loaded = report.load(results)
+    assert [name for name, _ in loaded] == ["convergence", "schemes"]
+    table = report.render_readme(loaded)
+    assert table == report.render_readme(report.load(results))
+    lines = table.splitlines()
+    assert len(lines) == 2 + 4  # header, rule, two claims per file
+    assert "`0123456` |" in lines[2] and "`fedcba9-dirty` |" in lines[4]
+    assert "dt-rppo − dt-ppo: +0.315 ± " in lines[2] and "(p < 0.001)" in lines[2]
+    assert "| reproduced |" in lines[2] and "| contradicted |" in lines[4]
+    assert "a \\| b claim" in lines[3] and "| undecided (detectable: ≥ 0.000) |" in lines[3]
+    full = report.render_results(loaded)
+    assert "### convergence" in full and "Commit `0123456`, 4 seeds, wall time 1.5 min." in full
+    assert "| dt-ppo | 4.250 ± 0.125 | 4.000 ± 0.500 | n/a |" in full
+    assert "| dt-rppo | 4.250 ± 0.125 | 4.000 ± 0.500 | 4.250 ± 0.125 |" in full
+
+
+def test_write_then_check_passes_and_an_edit_fails(docs):
+    readme, results_md, results = docs
+    assert report.check(readme, results_md, results)  # "old" and an empty block disagree
+    changed = report.write(readme, results_md, results)
+    assert changed == [readme, results_md]
+    assert report.check(readme, results_md, results) == []
+    assert report.write(readme, results_md, results) == []  # idempotent
+    text = readme.read_text()
+    assert text.startswith("# x\n\nintro\n\n") and text.endswith(f"{report.END}\n\nafter\n")
+    assert results_md.read_text().endswith(f"{report.END}\ntail\n")
+    # a number edited by hand in the committed table
+    edited = text.replace("+0.315", "+0.415", 1)
+    assert edited != text
+    readme.write_text(edited)
+    problems = report.check(readme, results_md, results)
+    assert len(problems) == 1 and "+0.415" in problems[0] and "+0.315" in problems[0]
+    # the JSON changes and the docs are not regenerated
+    report.write(readme, results_md, results)
+    (results / "schemes.json").write_text(json.dumps(_result("fedcba9876543210", -0.6)))
+    assert len(report.check(readme, results_md, results)) == 2
+
+
+def test_missing_markers(docs):
+    readme, results_md, results = docs
+    readme.write_text("no markers\n")
+    assert any("no single" in p for p in report.check(readme, results_md, results))
+    with pytest.raises(ValueError):
+        report.write(readme, results_md, results)
+
+
+def test_main_writes_and_checks(docs, capsys):
+    readme, _, _ = docs
+    root = readme.parent
+    assert report.main(check_only=True, root=root) == 1
+    assert report.main(root=root) == 0
+    assert report.main(check_only=True, root=root) == 0
+
+
+def test_provenance_of_this_checkout():
+    info = provenance.provenance()
+    assert set(info) >= {"commit", "dirty", "versions", "python"}
+    assert set(info["versions"]) == set(provenance.PACKAGES)
+    assert info["versions"]["jax"] and info["versions"]["numpy"]
+    top = subprocess.run(
+        ["git", "rev-parse", "--show-toplevel"], cwd=provenance.ROOT, capture_output=True, text=True
+    )
+    if top.returncode == 0 and pathlib.Path(top.stdout.strip()).resolve() == provenance.ROOT:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=provenance.ROOT, capture_output=True, text=True
+        )
+        assert info["commit"] == head.stdout.strip() and isinstance(info["dirty"], bool)
+
+
+def test_provenance_outside_git(tmp_path, monkeypatch):
+    assert provenance.git_state(tmp_path) == {"commit": "unknown", "dirty": None}
+    monkeypatch.setenv("PATH", str(tmp_path))  # no git binary at all
+    assert provenance.git_state() == {"commit": "unknown", "dirty": None}
+
+
+def test_stamp():
+    import dataclasses
+
+    @dataclasses.dataclass
+    class Cfg:
+        lr: float = 1e-4
+        sizes: tuple = (64, 64)
+
+    out = provenance.stamp({"methods": {}, "commit": "stale"}, Cfg(), 16, 12.5)
+    assert out["config"] == {"lr": 1e-4, "sizes": [64, 64]}
+    assert out["seeds"] == 16 and out["wall_s"] == 12.5 and out["methods"] == {}
+    assert out["commit"] != "stale" and "versions" in out
+    json.dumps(out)
