@@ -1,5 +1,7 @@
 """jaxdt.evaluation: held-out, paired, full-episode evaluation of greedy and sampled policies."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -126,3 +128,23 @@ def test_episode_length_is_checked(setup):
         ev.evaluate(env, params, acts, actors[0], ev.heldout_key(0), episode_length=T + 1)
     with pytest.raises(TypeError):
         ev.evaluate(env, params, acts["greedy"], actors[0], ev.heldout_key(0))
+
+
+def test_batch_with_a_world_per_seed(setup):
+    """params with a leading seed axis (seed s evaluated in its own world, params_axis=0)."""
+    env, params, _, _, acts, actors, _ = setup
+    other = env.make_params(dataclasses.replace(env.cfg, world_seed=1))
+    assert not np.allclose(other.world.gu_pos, params.world.gu_pos)  # another GU layout
+    stacked_params = jax.tree.map(lambda *xs: jnp.stack(xs), params, other)
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *actors)
+    keys = jnp.stack([ev.heldout_key(0), ev.heldout_key(1)])
+    batch = ev.evaluate_batch(
+        env, stacked_params, {"greedy": acts["greedy"]}, stacked, keys, episodes=E, params_axis=0
+    )
+    alone = ev.evaluate(
+        env, other, {"greedy": acts["greedy"]}, actors[1], ev.heldout_key(1), episodes=E
+    )
+    for m in ev.METRICS:
+        np.testing.assert_allclose(
+            batch["greedy"][m]["episodes"][1], alone["greedy"][m]["values"], rtol=1e-4, atol=1e-5
+        )
