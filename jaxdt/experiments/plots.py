@@ -1,80 +1,157 @@
-"""Matplotlib figures (Agg backend: no display needed)."""
+"""Matplotlib figures for runs, sweeps and the paper's experiments.
+
+The figures are ``matplotlib.figure.Figure`` objects created without pyplot, so importing this
+module chooses no backend: a notebook in Jupyter keeps its inline backend and shows the figures,
+while scripts and tests (``MPLBACKEND=Agg``) write PNGs without a display. Every figure has axis
+labels and a legend.
+
+``plots.plt`` (``matplotlib.pyplot``, imported on first use) stays available for the experiment
+modules that still build their figures with ``plots.plt.subplots``.
+"""
 
 from __future__ import annotations
 
 import pathlib
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+COLORS = {
+    "dt-rppo": "tab:red",
+    "dt-ppo": "tab:blue",
+    "ideal-ppo": "tab:green",
+    "mode_switching": "tab:red",
+    "fixed_jamming": "tab:orange",
+    "no_jamming": "tab:gray",
+}
 
-COLORS = {"dt-rppo": "tab:red", "dt-ppo": "tab:blue", "ideal-ppo": "tab:green",
-          "mode_switching": "tab:red", "fixed_jamming": "tab:orange", "no_jamming": "tab:gray"}  # fmt: skip
+
+def __getattr__(name: str):
+    # PEP 562: pyplot only when a caller asks for it, so importing plots sets up no pyplot state
+    if name == "plt":
+        import matplotlib.pyplot
+
+        return matplotlib.pyplot
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def figure(ncols: int = 1, figsize=(6, 4)) -> tuple[Figure, np.ndarray]:
+    """A pyplot-free figure with ``ncols`` panels in one row. -> (fig, axes [ncols])."""
+    fig = Figure(figsize=figsize)
+    axes = fig.subplots(1, ncols, squeeze=False)[0]
+    return fig, axes
+
+
+def save(fig: Figure, path: pathlib.Path, dpi: int = 110) -> pathlib.Path:
+    """Lay out, write and return ``path``. No pyplot figure manager holds ``fig``, so nothing needs
+    closing: it is freed with its last reference."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    return pathlib.Path(path)
 
 
 def band(ax, x, mean, half, label, color=None):
+    """A mean line with a shaded +-half band; x, mean, half: [N]."""
     x, mean, half = map(np.asarray, (x, mean, half))
     ax.plot(x, mean, label=label, color=color)
     ax.fill_between(x, mean - half, mean + half, alpha=0.2, color=color)
 
 
-def lines_figure(values, lines: dict, metrics, xlabel: str, path: pathlib.Path, titles: dict | None = None):
-    """One panel per metric: each line {metric: {"mean": [V], "ci95": [V]}} vs ``values`` with
-    95% CI error bars. -> path."""
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
-    for ax, m in zip(axes[0], metrics):
+def lines_figure(
+    values, lines: dict, metrics, xlabel: str, path: pathlib.Path, titles: dict | None = None
+) -> pathlib.Path:
+    """One panel per metric, one line per entry of ``lines`` with 95% CI error bars. -> path.
+
+    ``values`` [V]: the x positions; ``lines``: {label: {metric: {"mean": [V], "ci95": [V]}}}.
+    A label "method variant" (e.g. "ideal-ppo x100") is drawn dashed in its method's colour.
+    """
+    fig, axes = figure(len(metrics), figsize=(5.5 * len(metrics), 4))
+    for ax, m in zip(axes, metrics):
         for label, line in lines.items():
-            base = label.split(" ")[0]  # a variant such as "ideal-ppo x100" takes its method's colour
+            base = label.split(" ")[0]
             variant = label != base and base in COLORS
-            ax.errorbar(values, line[m]["mean"], yerr=line[m]["ci95"], marker="s" if variant else "o", capsize=3,
-                        label=label, color=COLORS.get(base), linestyle="--" if variant else "-")  # fmt: skip
-        ax.set(xlabel=xlabel, ylabel=f"{m.replace('_', ' ')} (Mbit/slot)", title=(titles or {}).get(m, ""))
+            ax.errorbar(
+                values,
+                line[m]["mean"],
+                yerr=line[m]["ci95"],
+                marker="s" if variant else "o",
+                capsize=3,
+                label=label,
+                color=COLORS.get(base),
+                linestyle="--" if variant else "-",
+            )
+        ax.set(
+            xlabel=xlabel,
+            ylabel=f"{m.replace('_', ' ')} (Mbit/slot)",
+            title=(titles or {}).get(m, ""),
+        )
         ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path, dpi=120)
 
 
 def training_curves(history: dict, path: pathlib.Path) -> pathlib.Path:
-    """One run: real secure throughput vs interactions (+ twin channel error when present)."""
+    """One run: real secure throughput vs real interactions, and the twin's channel-map error vs
+    the fusion buffer's size when the history has it. -> path.
+
+    ``history``: {"method", "interactions" [R], "secure_throughput" [R]} and optionally
+    {"samples" [R], "channel_error_db" [R]} (R = rounds).
+    """
     has_err = bool(history.get("channel_error_db"))
-    fig, axes = plt.subplots(1, 2 if has_err else 1, figsize=(11 if has_err else 6, 4), squeeze=False)
-    ax = axes[0, 0]
-    ax.plot(history["interactions"], history["secure_throughput"], "o-", color=COLORS.get(history["method"]))
-    ax.set(xlabel="real interactions", ylabel="secure throughput (Mbit/slot)", title=history["method"])
+    fig, axes = figure(2 if has_err else 1, figsize=(11 if has_err else 6, 4))
+    method = history["method"]
+    ax = axes[0]
+    ax.plot(
+        history["interactions"],
+        history["secure_throughput"],
+        "o-",
+        color=COLORS.get(method),
+        label=f"{method}, real env",
+    )
+    ax.set(xlabel="real interactions", ylabel="secure throughput (Mbit/slot)", title=method)
+    ax.legend()
     if has_err:
-        ax = axes[0, 1]
-        ax.plot(history["samples"], history["channel_error_db"], "s-")
-        ax.set(xlabel="|M| (fusion-buffer samples)", ylabel="channel-map error (dB)", title="twin fidelity")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        ax = axes[1]
+        ax.plot(history["samples"], history["channel_error_db"], "s-", label="twin vs real channel")
+        ax.set(
+            xlabel="|M| (fusion-buffer samples)",
+            ylabel="channel-map error (dB)",
+            title="twin fidelity",
+        )
+        ax.legend()
+    return save(fig, path)
 
 
 def sweep_figure(result: dict, path: pathlib.Path) -> pathlib.Path:
-    """A sweep: each metric vs the grid's first field, one line per combination of the others."""
+    """A sweep: each metric vs the grid's first field, one line per combination of the others.
+
+    ``result``: {"grid": {field: [...]}, "points": [{field: value}] (P), "seeds",
+    metric: {"mean": [P], "ci95": [P]}} as ``jaxdt.sweep`` returns it. -> path.
+    """
     names = list(result["grid"])
     x_name, rest = names[0], names[1:]
     metrics = ("secure_throughput", "throughput", "eavesdropped")
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), squeeze=False)
+    fig, axes = figure(len(metrics), figsize=(5 * len(metrics), 4))
     groups: dict = {}
     for i, p in enumerate(result["points"]):
         groups.setdefault(tuple(p[n] for n in rest), []).append(i)
-    for ax, m in zip(axes[0], metrics):
+    for ax, m in zip(axes, metrics):
         for label, idx in groups.items():
             xs = [result["points"][i][x_name] for i in idx]
-            name = ", ".join(f"{n}={v}" for n, v in zip(rest, label)) or m
+            name = ", ".join(f"{n}={v}" for n, v in zip(rest, label)) or m.replace("_", " ")
             color = COLORS.get(label[0]) if label and isinstance(label[0], str) else None
-            ax.errorbar(xs, [result[m]["mean"][i] for i in idx], yerr=[result[m]["ci95"][i] for i in idx],
-                        marker="o", capsize=3, label=name, color=color)  # fmt: skip
-        ax.set(xlabel=x_name, ylabel=f"{m.replace('_', ' ')} (Mbit/slot)",
-               title=f"{m.replace('_', ' ')} (n={result['seeds']} seeds, 95% CI)")  # fmt: skip
+            ax.errorbar(
+                xs,
+                [result[m]["mean"][i] for i in idx],
+                yerr=[result[m]["ci95"][i] for i in idx],
+                marker="o",
+                capsize=3,
+                label=name,
+                color=color,
+            )
+        ax.set(
+            xlabel=x_name,
+            ylabel=f"{m.replace('_', ' ')} (Mbit/slot)",
+            title=f"{m.replace('_', ' ')} (n={result['seeds']} seeds, 95% CI)",
+        )
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path)
