@@ -34,7 +34,18 @@ env's ``reset(k, params)`` / ``step(k, state, action, params)``: the same seed a
 the JAX env's rewards exactly. When an episode ends the observation returned is the last one of
 the episode (the JAX env's ``info["final_observation"]``); call ``reset`` to start the next.
 
-gymnasium is not a dependency of jaxdt: it is imported when ``GymnasiumEnv`` is first used.
+Registration. Importing ``jaxdt.wrappers`` with gymnasium installed registers every jaxdt
+environment under the ``jaxdt/`` namespace (``jaxdt/SecureUAV-v0``, ...), so that
+
+    import jaxdt.wrappers  # noqa: F401
+    env = gymnasium.make("jaxdt/SecureUAV-v0", num_gus=10)   # ScenarioConfig overrides, flatten=
+
+works, as does ``gymnasium.make("jaxdt.wrappers:jaxdt/SecureUAV-v0")`` without the import (gymnasium
+imports the module before the ``:``). Gymnasium 1.x has no plugin entry points, so nothing is
+registered before some jaxdt module is imported; ``register_gymnasium()`` does it explicitly.
+
+gymnasium is not a dependency of jaxdt (the ``test``, ``bench`` and ``sb3`` extras install it): it
+is imported when ``GymnasiumEnv`` is first used, or on import of this module if it is installed.
 """
 
 from __future__ import annotations
@@ -49,7 +60,7 @@ import numpy as np
 
 from jaxdt import spaces
 
-__all__ = ["GymnasiumEnv", "flat_layout", "to_gymnasium_space"]  # noqa: F822 (module __getattr__)
+__all__ = ["GymnasiumEnv", "flat_layout", "register_gymnasium", "to_gymnasium_space"]  # noqa: F822 (module __getattr__)
 
 _INSTALL_HINT = (
     "jaxdt.wrappers.GymnasiumEnv needs gymnasium, which jaxdt does not install: pip install gymnasium"
@@ -248,3 +259,37 @@ def __getattr__(name: str):
     if name == "GymnasiumEnv":
         return _gymnasium_env_class()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+# --- gymnasium registry -------------------------------------------------------------------------
+NAMESPACE = "jaxdt"
+
+
+def register_gymnasium() -> list[str]:
+    """Register every ``jaxdt.registered()`` env as gymnasium id ``jaxdt/<name>``. -> the ids.
+
+    The entry point is ``GymnasiumEnv`` with ``name_or_env=<name>``; ``gymnasium.make``'s keyword
+    arguments reach it (``seed``, ``flatten``, ScenarioConfig overrides). No ``max_episode_steps``:
+    the JAX env truncates its episodes itself, so a ``TimeLimit`` would only duplicate it.
+    Registering twice replaces the specs with identical ones.
+    """
+    import jaxdt
+
+    gym = _gymnasium()
+    ids = []
+    for name in jaxdt.registered():
+        env_id = f"{NAMESPACE}/{name}"
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=f"{__name__}:GymnasiumEnv", kwargs={"name_or_env": name})
+        ids.append(env_id)
+    return ids
+
+
+def _register_if_installed() -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("gymnasium") is not None:
+        register_gymnasium()
+
+
+_register_if_installed()

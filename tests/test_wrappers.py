@@ -3,6 +3,8 @@ the flat decoding, and rewards equal to the JAX env's for the same seed and acti
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import warnings
 
 import jax
@@ -21,7 +23,9 @@ SMALL = dict(num_gus=4, num_uavs=2, episode_length=6)
 
 @pytest.fixture(scope="module")
 def envs():
-    return {flat: GymnasiumEnv("SecureUAV-v0", seed=3, flatten=flat, **SMALL) for flat in (False, True)}
+    return {
+        flat: GymnasiumEnv("SecureUAV-v0", seed=3, flatten=flat, **SMALL) for flat in (False, True)
+    }
 
 
 @pytest.mark.parametrize("flat", [False, True])
@@ -88,7 +92,10 @@ def test_rewards_equal_the_jax_env(envs, flat):
     want = []
     for a in actions[: SMALL["episode_length"]]:
         ja = env.decode_flat(a) if flat else a
-        ja = {name: jnp.asarray(v, jnp.float32 if name == "move" else jnp.int32) for name, v in ja.items()}
+        ja = {
+            name: jnp.asarray(v, jnp.float32 if name == "move" else jnp.int32)
+            for name, v in ja.items()
+        }
         key, k = jax.random.split(key)
         _, state, reward, _, _, info = jenv.step(k, state, ja, params)
         want.append((float(reward), float(info["ea_reward"]), float(info["secure_throughput"])))
@@ -121,3 +128,31 @@ def test_missing_gymnasium_names_the_fix(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_gymnasium)
     with pytest.raises(ImportError, match="pip install gymnasium"):
         wrappers._gymnasium()
+
+
+@pytest.mark.parametrize("name", jaxdt.registered())
+def test_gymnasium_make_finds_every_jaxdt_env(name):
+    env = gymnasium.make(f"jaxdt/{name}", seed=3, flatten=True, **SMALL)
+    inner = env.unwrapped
+    assert (
+        isinstance(inner, GymnasiumEnv)
+        and inner.flatten
+        and inner.jax_env.cfg.num_gus == SMALL["num_gus"]
+    )
+    assert env.spec.id == f"jaxdt/{name}" and env.spec.max_episode_steps is None
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape
+    for t in range(1, SMALL["episode_length"] + 1):
+        *_, truncated, _ = env.step(env.action_space.sample())
+        assert truncated == (t == SMALL["episode_length"])
+
+
+def test_gymnasium_make_imports_jaxdt_itself():
+    # a fresh process: the "module:" prefix makes gymnasium import (and so register) jaxdt.wrappers
+    code = (
+        "import gymnasium\n"
+        "env = gymnasium.make('jaxdt.wrappers:jaxdt/SecureUAV-v0', num_gus=4, num_uavs=2)\n"
+        "assert env.unwrapped.jax_env.cfg.num_gus == 4\n"
+        "assert 'jaxdt/SecureUAV-RandomWorld-v0' in gymnasium.registry\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
