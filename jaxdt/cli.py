@@ -4,14 +4,16 @@
     jaxdt train --resume RUN [--set rounds=N]          # continue a run from its last round
     jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
-    jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...]  (e.g. --set deploy_slots=200)
+    jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...]
     jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs] [--cached-only]
     jaxdt bench NAME [--quick]
 
 ``--set`` keys are SlamConfig fields (``rounds=4``, ``method=dt-ppo``, ``kappa=1.0``), scenario
 fields as ``scenario.num_gus=20`` and PPO fields as ``ppo.num_envs=128``. Values are parsed as
-JSON when they can be (numbers, true/false, lists), else kept as strings. Errors exit with code 2
-and one line saying what is wrong and how to fix it.
+JSON when they can be (numbers, true/false, lists), else kept as strings. Every key and value (and
+every ``--config`` file) is checked before anything is compiled or any run folder is created:
+errors exit with code 2 and one line saying what is wrong and how to fix it (an unknown key
+names the closest valid one). ``python -m jaxdt`` is the same command; ``jaxdt --version``.
 """
 
 from __future__ import annotations
@@ -22,12 +24,22 @@ import json
 import pathlib
 import subprocess
 import sys
+import textwrap
 from typing import Any
 
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-BENCHMARKS = ("env_throughput", "best_response", "twin_fit", "twin_step", "ppo_gymnax", "ppo_throughput", "scaling", "profile_step")
+BENCHMARKS = (
+    "env_throughput",
+    "best_response",
+    "twin_fit",
+    "twin_step",
+    "ppo_gymnax",
+    "ppo_throughput",
+    "scaling",
+    "profile_step",
+)
 
 
 class UsageError(Exception):
@@ -49,6 +61,8 @@ def apply_overrides(base: dict, sets: list[str]) -> dict:
             raise UsageError(f"--set {item!r}: expected key=value, e.g. --set rounds=4")
         key, value = item.split("=", 1)
         parts = key.strip().split(".")
+        if not all(parts):
+            raise UsageError(f"--set {item!r}: empty key, e.g. --set scenario.num_gus=20")
         node = out
         for p in parts[:-1]:
             node = node.setdefault(p, {})
@@ -58,31 +72,92 @@ def apply_overrides(base: dict, sets: list[str]) -> dict:
     return out
 
 
+def read_json(path: str | pathlib.Path, what: str) -> Any:
+    """Parse a JSON file; a missing, unreadable or malformed file is one line naming it (and
+    the line and column of a syntax error)."""
+    p = pathlib.Path(path)
+    if not p.is_file():
+        raise UsageError(f"{what} {str(path)!r} not found: pass an existing JSON file")
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise UsageError(
+            f"{what} {str(path)!r} is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"
+        ) from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise UsageError(f"{what} {str(path)!r} cannot be read: {e}") from e
+
+
 def load_config(path: str | None) -> dict:
     if path is None:
         return {}
-    p = pathlib.Path(path)
-    if not p.is_file():
-        raise UsageError(f"config file {path!r} not found: pass an existing JSON file to --config")
-    try:
-        cfg = json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise UsageError(f"config file {path!r} is not valid JSON ({e.msg} at line {e.lineno})") from e
+    cfg = read_json(path, "config file")
     if not isinstance(cfg, dict):
         raise UsageError(f"config file {path!r} must hold a JSON object of SlamConfig fields")
     return cfg
 
 
-def slam_config(raw: dict):
-    from jaxdt.slam import SlamConfig
+def _cli_message(e: Exception) -> str:
+    """A config's error as the CLI user wrote the key: ``PPOConfig.gamma`` -> ``ppo.gamma``."""
+    msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+    owners = ("PPOConfig.", "ppo."), ("ScenarioConfig.", "scenario."), ("SlamConfig.", "")
+    for owner, prefix in (*owners, ("SweepConfig.", "")):
+        if msg.startswith(owner):
+            return prefix + msg[len(owner) :]
+    return msg
 
-    fields = set(SlamConfig.__dataclass_fields__)
-    unknown = set(raw) - fields
-    if unknown:
-        raise UsageError(f"unknown setting(s) {sorted(unknown)}; valid: {sorted(fields)}")
+
+def validate_sections(raw: dict, cls: type, reserved_ppo: dict[str, str]) -> None:
+    """Check a raw config dict of ``cls`` (SlamConfig or SweepConfig) level by level before it
+    is built: top-level keys and types, ``scenario.*`` and ``ppo.*`` keys, types and ranges.
+    ``reserved_ppo``: PPO fields the command sets itself -> what to do instead.
+
+    Raises ``UsageError`` (one line) naming the first bad key."""
+    from jaxdt import config, validation
+    from jaxdt.rl import ppo
+
+    if not isinstance(raw, dict):
+        raise UsageError(f"settings must be a JSON object of {cls.__name__} fields, not {raw!r}")
     try:
-        return SlamConfig(**raw)
+        validation.check_keys("", raw, cls.__dataclass_fields__)
+        validation.check_types("", cls, raw)
+        config.validate_overrides(raw.get("scenario", {}), owner="scenario")
+        overrides = raw.get("ppo", {})
+        for key, hint in reserved_ppo.items():
+            if isinstance(overrides, dict) and key in overrides:
+                raise ValueError(f"ppo.{key} cannot be set here: {hint}")
+        ppo.validate_overrides(overrides)
     except (ValueError, TypeError) as e:
+        raise UsageError(_cli_message(e)) from e
+
+
+def slam_config(raw: dict):
+    """A validated ``SlamConfig`` from a raw dict, with its PPO settings built once so that
+    every rule (``ppo.num_minibatches`` dividing the batch, ...) is checked before any run
+    folder exists."""
+    from jaxdt import slam
+
+    reserved = {"total_timesteps": "set twin_timesteps (ideal-ppo: ideal_steps) instead"}
+    validate_sections(raw, slam.SlamConfig, reserved)
+    try:
+        cfg = slam.SlamConfig(**raw)
+        if cfg.method == "ideal-ppo" and hasattr(slam, "ideal_ppo_config"):
+            slam.ideal_ppo_config(cfg)
+        else:
+            cfg.ppo_config(cfg.twin_timesteps)
+    except (ValueError, TypeError) as e:
+        raise UsageError(_cli_message(e)) from e
+    return cfg
+
+
+def check_mesh(pcfg, mesh) -> None:
+    """The sharded batch axes must split over the devices: checked before a folder exists."""
+    from jaxdt import parallel
+
+    try:
+        parallel.check_divisible("ppo.num_envs", pcfg.num_envs, mesh)
+        parallel.check_divisible("ppo minibatch size", pcfg.minibatch_size, mesh)
+    except ValueError as e:
         raise UsageError(str(e)) from e
 
 
@@ -91,8 +166,12 @@ def cmd_train(args) -> int:
 
     if args.distributed:
         try:
-            parallel.initialize(args.coordinator, args.num_processes, args.process_id,
-                                heartbeat_timeout_s=args.heartbeat_timeout)  # fmt: skip
+            parallel.initialize(
+                args.coordinator,
+                args.num_processes,
+                args.process_id,
+                heartbeat_timeout_s=args.heartbeat_timeout,
+            )
         except ValueError as e:
             raise UsageError(str(e)) from e
     import jax
@@ -101,31 +180,50 @@ def cmd_train(args) -> int:
     from jaxdt.experiments import plots
 
     primary = parallel.is_primary()
+    # everything is validated before a run folder is created or a config is rewritten
     if args.resume:
         run = pathlib.Path(args.resume)
         if not (run / "config.json").is_file() or not slam.has_checkpoint(run / "state"):
-            raise UsageError(f"{args.resume!r} is not a resumable run folder (needs config.json and state/)")
-        raw = apply_overrides(json.loads((run / "config.json").read_text()), args.set or [])
-        cfg = slam_config(raw)
-        out = run
+            raise UsageError(
+                f"{args.resume!r} is not a resumable run folder (needs config.json and state/)"
+            )
+        saved = read_json(run / "config.json", "run config")
+        if not isinstance(saved, dict):
+            raise UsageError(
+                f"{str(run / 'config.json')!r} must hold a JSON object of SlamConfig fields"
+            )
+        cfg = slam_config(apply_overrides(saved, args.set or []))
     else:
         cfg = slam_config(apply_overrides(load_config(args.config), args.set or []))
-        out = runs.new_run_dir(args.out, args.name or f"train-{cfg.method}") if primary else None
-    cfg = dataclasses.replace(cfg, log=cfg.log and primary)
     devices = jax.devices()
     mesh = parallel.make_mesh() if len(devices) > 1 else None
+    if cfg.method != "ideal-ppo":
+        check_mesh(cfg.ppo_config(cfg.twin_timesteps), mesh)
+    if args.resume:
+        out = run
+    else:
+        out = runs.new_run_dir(args.out, args.name or f"train-{cfg.method}") if primary else None
+    cfg = dataclasses.replace(cfg, log=cfg.log and primary)
     where = f"{len(devices)} device(s) in {jax.process_count()} process(es)"
     if primary:
         runs.write_json(out / "config.json", dataclasses.replace(cfg, log=True))
         print(f"jaxdt train: {cfg.method}, {cfg.rounds} rounds on {where} -> {out}", flush=True)
     try:
-        history = slam.run(cfg, progress=primary, mesh=mesh, resume=bool(args.resume),
-                           checkpoint_dir=None if out is None else out / "state")  # fmt: skip
+        history = slam.run(
+            cfg,
+            progress=primary,
+            mesh=mesh,
+            resume=bool(args.resume),
+            checkpoint_dir=None if out is None else out / "state",
+        )
     except ValueError as e:  # e.g. num_envs not divisible by the device count, changed config
         raise UsageError(str(e)) from e
     policy = history.pop("policy")
     checksum = float(sum(np.abs(np.asarray(x, np.float64)).sum() for x in jax.tree.leaves(policy)))
-    print(f"[process {jax.process_index()}/{jax.process_count()}] policy checksum {checksum!r}", flush=True)
+    print(
+        f"[process {jax.process_index()}/{jax.process_count()}] policy checksum {checksum!r}",
+        flush=True,
+    )
     if not primary:
         return 0
     history.pop("buffer", None)
@@ -134,7 +232,10 @@ def cmd_train(args) -> int:
     runs.write_json(out / "metrics.json", history)
     runs.save_params(out / "checkpoint", policy)
     fig = plots.training_curves(history, out / "training.png")
-    print(f"final real secure throughput {history['summary']['final_secure_throughput']:.3f} Mbit/slot")
+    print(
+        f"final real secure throughput {history['summary']['final_secure_throughput']:.3f} "
+        "Mbit/slot"
+    )
     print(f"wrote {out / 'config.json'}, {out / 'metrics.json'}, {fig}, {out / 'checkpoint'}")
     return 0
 
@@ -144,7 +245,9 @@ def parse_grid(items: list[str]) -> dict:
     grid = {}
     for item in items:
         if "=" not in item:
-            raise UsageError(f"--grid {item!r}: expected FIELD=V1,V2,..., e.g. --grid jamming_power_dbm=18,24,30")
+            raise UsageError(
+                f"--grid {item!r}: expected FIELD=V1,V2,..., e.g. --grid jamming_power_dbm=18,24,30"
+            )
         name, values = item.split("=", 1)
         grid[name.strip()] = [parse_value(v.strip()) for v in values.split(",") if v.strip()]
     return grid
@@ -153,18 +256,29 @@ def parse_grid(items: list[str]) -> dict:
 def cmd_sweep(args) -> int:
     import jax
 
+    import jaxdt
     from jaxdt import parallel, runs, sweep
 
     if not args.grid:
-        raise UsageError("give at least one --grid FIELD=V1,V2,..., e.g. --grid jamming_power_dbm=18,24,30")
+        raise UsageError(
+            "give at least one --grid FIELD=V1,V2,..., e.g. --grid jamming_power_dbm=18,24,30"
+        )
     raw = apply_overrides({"grid": parse_grid(args.grid), "seeds": args.seeds}, args.set or [])
-    fields = set(sweep.SweepConfig.__dataclass_fields__)
-    if set(raw) - fields:
-        raise UsageError(f"unknown setting(s) {sorted(set(raw) - fields)}; valid: {sorted(fields)}")
+    reserved = {
+        "total_timesteps": "set total_timesteps (top level) instead",
+        "log_info_keys": "a sweep logs its own metrics",
+    }
+    validate_sections(raw, sweep.SweepConfig, reserved)
+    from jaxdt import validation
+
     try:
+        validation.check_keys(
+            "grid", raw["grid"], jaxdt.ScenarioConfig.__dataclass_fields__, what="scenario field"
+        )
         cfg = sweep.SweepConfig(**raw)
+        cfg.ppo_config()
     except (ValueError, TypeError) as e:
-        raise UsageError(str(e)) from e
+        raise UsageError(_cli_message(e)) from e
     mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
     out = runs.new_run_dir(args.out, args.name or "sweep")
     runs.write_json(out / "config.json", cfg)
@@ -175,10 +289,14 @@ def cmd_sweep(args) -> int:
     with open(out / "sweep.csv", "w", newline="") as f:
         w = csv.writer(f)
         names = list(cfg.grid)
-        # training (last final_fraction of updates) and, with deploy_slots, the deployed final policy
+        # training (last final_fraction of updates) and, with deploy_slots, the deployed policy
         cols = [(m, k, result[m]) for m in sweep.METRICS for k in ("mean", "ci95")]
         if "deployed" in result:
-            cols += [(f"deployed_{m}", k, result["deployed"][m]) for m in sweep.METRICS for k in ("mean", "ci95")]
+            cols += [
+                (f"deployed_{m}", k, result["deployed"][m])
+                for m in sweep.METRICS
+                for k in ("mean", "ci95")
+            ]
         w.writerow(names + [f"{m}_{k}" for m, k, _ in cols])
         for i, p in enumerate(result["points"]):
             w.writerow([p[n] for n in names] + [stats[k][i] for _, k, stats in cols])
@@ -195,8 +313,10 @@ def cmd_evaluate(args) -> int:
 
     run = pathlib.Path(args.run)
     if not (run / "config.json").is_file() or not (run / "checkpoint").exists():
-        raise UsageError(f"{args.run!r} is not a run folder (needs config.json and checkpoint/): see runs/")
-    cfg = slam_config(json.loads((run / "config.json").read_text()))
+        raise UsageError(
+            f"{args.run!r} is not a run folder (needs config.json and checkpoint/): see runs/"
+        )
+    cfg = slam_config(read_json(run / "config.json", "run config"))
     result = common.evaluate_run(cfg, run / "checkpoint", slots=args.slots)
     runs.write_json(run / "evaluation.json", result)
     print(json.dumps({k: v for k, v in result.items() if not isinstance(v, list)}, indent=2))
@@ -210,13 +330,19 @@ def cmd_reproduce(args) -> int:
     names = experiments.names() if args.name == "all" else [args.name]
     for n in names:
         if n not in experiments.names():
-            raise UsageError(f"unknown experiment {n!r}; choose one of {experiments.names()} or all")
+            raise UsageError(
+                f"unknown experiment {n!r}; choose one of {experiments.names()} or all"
+            )
     if args.seeds is not None and args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}: must be >= 1")
     if args.cached_only and any(n not in experiments.CACHED for n in names):
-        raise UsageError(f"--cached-only works for {list(experiments.CACHED)} only (they cache each run)")
+        raise UsageError(
+            f"--cached-only works for {list(experiments.CACHED)} only (they cache each run)"
+        )
     for n in names:
-        folder = experiments.run(n, out=args.out, quick=args.quick, seeds=args.seeds, cached_only=args.cached_only)
+        folder = experiments.run(
+            n, out=args.out, quick=args.quick, seeds=args.seeds, cached_only=args.cached_only
+        )
         print(f"[{n}] wrote {folder}", flush=True)
     return 0
 
@@ -231,53 +357,253 @@ def cmd_bench(args) -> int:
     return subprocess.call(cmd, cwd=ROOT)
 
 
+def version() -> str:
+    """The installed distribution's version, else the source tree's ``jaxdt.__version__``."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("jaxdt")
+    except metadata.PackageNotFoundError:
+        import jaxdt
+
+        return jaxdt.__version__
+
+
+def _wrapped(label: str, names: list[str], width: int = 100) -> str:
+    """``label`` then the comma-separated ``names``, wrapped with a hanging indent."""
+    return textwrap.fill(
+        ", ".join(names), width, initial_indent=f"  {label:<11}", subsequent_indent=" " * 13
+    )
+
+
+def set_keys_help() -> str:
+    """The ``--set`` keys of ``train``: SlamConfig fields, ``scenario.`` ScenarioConfig fields
+    and ``ppo.`` PPOConfig fields (read from the dataclasses, so the list cannot go stale)."""
+    from jaxdt import slam
+    from jaxdt.config import ScenarioConfig
+    from jaxdt.rl.ppo import PPOConfig
+
+    top = [f for f in slam.SlamConfig.__dataclass_fields__ if f not in ("scenario", "ppo")]
+    return "\n".join(
+        [
+            "--set keys (values are JSON: 4, 0.5, true, [64, 64]; anything else is a string):",
+            _wrapped("top level:", sorted(top)),
+            _wrapped("scenario.", [f"scenario.{f}" for f in ScenarioConfig.__dataclass_fields__]),
+            _wrapped(
+                "ppo.",
+                [f"ppo.{f}" for f in PPOConfig.__dataclass_fields__ if f != "total_timesteps"],
+            ),
+            f"  method is one of {list(slam.METHODS)}.",
+        ]
+    )
+
+
+def _train_epilog() -> str:
+    return set_keys_help() + textwrap.dedent(
+        """
+
+        examples:
+          jaxdt train --set rounds=4 --set scenario.num_gus=20 --set ppo.num_envs=128
+          jaxdt train --config my_run.json --set method=dt-ppo --name baseline
+          jaxdt train --resume runs/train-dt-rppo --set rounds=10
+        """
+    )
+
+
+def _sweep_epilog() -> str:
+    from jaxdt import sweep
+    from jaxdt.config import ScenarioConfig
+    from jaxdt.rl.ppo import PPOConfig
+
+    static = set(sweep.STATIC_FIELDS) - set(sweep.PADDED)
+    grid = [f for f in ScenarioConfig.__dataclass_fields__ if f not in static]
+    top = [
+        f for f in sweep.SweepConfig.__dataclass_fields__ if f not in ("grid", "scenario", "ppo")
+    ]
+    ppo_keys = [
+        f"ppo.{f}"
+        for f in PPOConfig.__dataclass_fields__
+        if f not in ("total_timesteps", "log_info_keys")
+    ]
+    return "\n".join(
+        [
+            "--grid fields (scenario fields a sweep can vary in one compile):",
+            _wrapped("", grid),
+            "--set keys (values are JSON, as for jaxdt train):",
+            _wrapped("top level:", sorted(top)),
+            "  scenario.  scenario.<field> for any ScenarioConfig field (see jaxdt train --help)",
+            _wrapped("ppo.", ppo_keys),
+            "",
+            "examples:",
+            "  jaxdt sweep --grid jamming_power_dbm=18,24,30 --seeds 3",
+            "  jaxdt sweep --grid num_gus=10,20,30 --grid jam_scheme=fixed_jamming,no_jamming \\",
+            "              --set total_timesteps=50000 --set deploy_slots=200",
+        ]
+    )
+
+
+def _reproduce_epilog() -> str:
+    from jaxdt import experiments
+
+    return "\n".join(
+        [
+            "experiments:",
+            _wrapped("", [*experiments.names(), "all"]),
+            f"--cached-only works for: {', '.join(experiments.CACHED)}",
+            "",
+            "examples:",
+            "  jaxdt reproduce convergence --quick",
+            "  jaxdt reproduce all --seeds 5 --out runs",
+        ]
+    )
+
+
+_BENCH_EPILOG = "\n".join(
+    [
+        "benchmarks:",
+        _wrapped("", list(BENCHMARKS)),
+        "",
+        "examples:",
+        "  jaxdt bench env_throughput --quick",
+        "  jaxdt bench ppo_throughput",
+    ]
+)
+
+_EVALUATE_EPILOG = """examples:
+  jaxdt evaluate runs/train-dt-rppo
+  jaxdt evaluate runs/train-dt-ppo-2 --slots 1000
+"""
+
+_MAIN_EPILOG = """commands: train, evaluate, sweep, reproduce, bench (jaxdt COMMAND --help for each)
+
+examples:
+  jaxdt train --set rounds=4
+  jaxdt reproduce convergence --quick
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argparse with one-line errors (exit code 2, like every other jaxdt error) and epilogs
+    built only when help is shown (they import the config classes, which plain runs of
+    ``bench`` or ``reproduce`` do not need)."""
+
+    def __init__(self, *args, epilog_fn=None, **kwargs):
+        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*args, **kwargs)
+        self.epilog_fn = epilog_fn
+
+    def format_help(self) -> str:
+        if self.epilog_fn is not None:
+            self.epilog = self.epilog_fn()
+        return super().format_help()
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="jaxdt", description="DT-SLAM for UAV-assisted secure communications")
-    sub = ap.add_subparsers(dest="command", required=True)
-    t = sub.add_parser("train", help="run DT-SLAM (default: DT-RPPO on the paper scenario)")
+    ap = _Parser(
+        prog="jaxdt",
+        description="DT-SLAM for UAV-assisted secure communications",
+        epilog=_MAIN_EPILOG,
+    )
+    ap.add_argument("--version", action="version", version=f"jaxdt {version()}")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    t = sub.add_parser(
+        "train",
+        help="run DT-SLAM (default: DT-RPPO on the paper scenario)",
+        epilog_fn=_train_epilog,
+    )
     t.add_argument("--config", help="JSON file of SlamConfig fields")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting (repeatable)")
+    t.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a setting (repeatable; keys below)",
+    )
     t.add_argument("--name", help="run folder name (default train-<method>)")
     t.add_argument("--out", default="runs", help="parent folder of run folders")
-    t.add_argument("--resume", metavar="RUN", help="continue RUN (a run folder) after its last finished round")
+    t.add_argument(
+        "--resume", metavar="RUN", help="continue RUN (a run folder) after its last finished round"
+    )
     d = t.add_argument_group("several processes / hosts (jax.distributed; see docs/SCALING.md)")
     d.add_argument("--distributed", action="store_true", help="join a multi-process run")
-    d.add_argument("--coordinator", help="HOST:PORT of process 0 (default $JAXDT_COORDINATOR_ADDRESS)")
-    d.add_argument("--num-processes", type=int, help="processes in the run (default $JAXDT_NUM_PROCESSES)")
-    d.add_argument("--process-id", type=int, help="this process, 0..N-1 (default $JAXDT_PROCESS_ID)")
-    d.add_argument("--heartbeat-timeout", type=int, default=30, metavar="S",
-                   help="seconds after which a silent peer fails the run (default 30)")
+    d.add_argument(
+        "--coordinator", help="HOST:PORT of process 0 (default $JAXDT_COORDINATOR_ADDRESS)"
+    )
+    d.add_argument(
+        "--num-processes", type=int, help="processes in the run (default $JAXDT_NUM_PROCESSES)"
+    )
+    d.add_argument(
+        "--process-id", type=int, help="this process, 0..N-1 (default $JAXDT_PROCESS_ID)"
+    )
+    d.add_argument(
+        "--heartbeat-timeout",
+        type=int,
+        default=30,
+        metavar="S",
+        help="seconds after which a silent peer fails the run (default 30)",
+    )
     t.set_defaults(fn=cmd_train)
-    e = sub.add_parser("evaluate", help="evaluate a trained run's policy in the real environment")
+    e = sub.add_parser(
+        "evaluate",
+        help="evaluate a trained run's policy in the real environment",
+        epilog=_EVALUATE_EPILOG,
+    )
     e.add_argument("run", help="a run folder, e.g. runs/train-dt-rppo")
-    e.add_argument("--slots", type=int, default=200)
+    e.add_argument("--slots", type=int, default=200, help="real slots to deploy (default 200)")
     e.set_defaults(fn=cmd_evaluate)
-    w = sub.add_parser("sweep", help="train PPO on a grid of scenarios x seeds in one compiled program")
-    w.add_argument("--grid", action="append", metavar="FIELD=V1,V2", help="a scenario field and its values (repeatable)")
+    w = sub.add_parser(
+        "sweep",
+        help="train PPO on a grid of scenarios x seeds in one compiled program",
+        epilog_fn=_sweep_epilog,
+    )
+    w.add_argument(
+        "--grid",
+        action="append",
+        metavar="FIELD=V1,V2",
+        help="a scenario field and its values (repeatable)",
+    )
     w.add_argument("--seeds", type=int, default=3)
-    w.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="SweepConfig fields: total_timesteps=..., scenario.num_uavs=..., ppo.num_envs=...")
+    w.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="SweepConfig fields: total_timesteps=..., scenario.num_uavs=..., ppo.num_envs=...",
+    )
     w.add_argument("--name", help="run folder name (default sweep)")
     w.add_argument("--out", default="runs")
     w.set_defaults(fn=cmd_sweep)
-    r = sub.add_parser("reproduce", help="reproduce a figure of the paper (or all)")
-    r.add_argument("name")
+    r = sub.add_parser(
+        "reproduce", help="reproduce a figure of the paper (or all)", epilog_fn=_reproduce_epilog
+    )
+    r.add_argument("name", metavar="NAME", help="an experiment (listed below) or all")
     r.add_argument("--quick", action="store_true", help="CI-sized run")
     r.add_argument("--seeds", type=int, default=None)
     r.add_argument("--out", default="runs")
-    r.add_argument("--cached-only", action="store_true",
-                   help="num-gus: assemble the figure from the DT-SLAM runs already cached under OUT/.cache "
-                        "(trains none; the Ideal PPO sweeps, minutes, run if not cached)")
+    r.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="num-gus: assemble the figure from the DT-SLAM runs already cached under OUT/.cache "
+        "(trains none; the Ideal PPO sweeps, minutes, run if not cached)",
+    )
     r.set_defaults(fn=cmd_reproduce)
-    b = sub.add_parser("bench", help="run a benchmark script")
-    b.add_argument("name")
-    b.add_argument("--quick", action="store_true")
+    b = sub.add_parser("bench", help="run a benchmark script", epilog=_BENCH_EPILOG)
+    b.add_argument("name", metavar="NAME", help="a benchmark (listed below)")
+    b.add_argument("--quick", action="store_true", help="CI-sized run")
     b.set_defaults(fn=cmd_bench)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run one command; -> its exit code (2 for any usage error, printed as one line).
+
+    Argparse's own exits (``--help``, ``--version``, a malformed command line) are returned as
+    codes too, so an in-process caller gets an int either way."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     try:
         return args.fn(args)
     except UsageError as e:

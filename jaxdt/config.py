@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
 import jax.numpy as jnp
 from flax import struct
+
+from jaxdt.validation import check, check_keys, in_range, interval, is_int, is_number
 
 JAM_SCHEMES = ("mode_switching", "fixed_jamming", "no_jamming")
 FOLLOWERS = ("best_response", "static", "patrol", "follow_nearest", "learned")
@@ -76,11 +79,11 @@ class ScenarioConfig:
     # --- eavesdropper (follower) -------------------------------------------------------------
     follower: str = "best_response"
     ea_rings: int = 1  # best response: polar grid of reachable points, rings x angles + stay
-    ea_angles: int = 16  # (1 + 16 = 17 candidates by default, in one pass; benchmarks/best_response.py)
+    ea_angles: int = 16  # 1 + 16 = 17 candidates by default, in one pass
     ea_refine: bool = False  # second, finer polar grid around the first argmax (a second pass)
     patrol_radius_m: float = 600.0
     # --- world (hidden from the agent) ---------------------------------------------------------
-    randomize_world: bool = False  # True: draw GU positions/shadowing/hotspots per episode from the key
+    randomize_world: bool = False  # True: a new world (GUs, shadowing, hotspots) per episode
     world_seed: int = 0  # the fixed world used when randomize_world is False
     shadow_features: int = 16  # random Fourier features of the shadowing field
     num_hotspots: int = 2
@@ -90,33 +93,31 @@ class ScenarioConfig:
 
     def __post_init__(self):
         for f in fields(self):
-            rule = _RULES.get(f.name)
-            if rule is None:
-                continue
-            value = getattr(self, f.name)
-            rule(f.name, value)
-        if self.fixed_jammer >= self.num_uavs:
-            raise ValueError(
-                f"fixed_jammer={self.fixed_jammer} is out of range: allowed 0 .. num_uavs-1 = {self.num_uavs - 1}"
-            )
+            _check_field("ScenarioConfig", f.name, getattr(self, f.name))
+        check(
+            "ScenarioConfig",
+            "fixed_jammer",
+            self.fixed_jammer,
+            self.fixed_jammer < self.num_uavs,
+            f"in the allowed range 0 .. num_uavs-1 = {self.num_uavs - 1}",
+        )
         peak = self.base_rate + self.hotspot_rate * self.num_hotspots
         if peak > MAX_PEAK_RATE:
             raise ValueError(
-                f"base_rate + hotspot_rate * num_hotspots = {peak:g} packets/slot is out of range: allowed "
-                f"<= {MAX_PEAK_RATE:g} (the arrivals' sampler needs exp(-rate) to stay a normal float32; "
-                "raise packet_mbit instead)"
+                f"ScenarioConfig: base_rate + hotspot_rate * num_hotspots = {peak:g} packets/slot "
+                f"is out of range: allowed <= {MAX_PEAK_RATE:g} (the arrivals' sampler needs "
+                "exp(-rate) to stay a normal float32; raise packet_mbit instead)"
             )
         if not 0.0 <= self.bs_x <= self.area_size or not 0.0 <= self.bs_y <= self.area_size:
             raise ValueError(
-                f"bs_x, bs_y = ({self.bs_x}, {self.bs_y}) must lie in the area [0, area_size={self.area_size}]"
+                f"ScenarioConfig: bs_x, bs_y = ({self.bs_x}, {self.bs_y}) must lie in the area "
+                f"[0, area_size={self.area_size}]"
             )
 
     def replace(self, **overrides: Any) -> ScenarioConfig:
-        unknown = set(overrides) - {f.name for f in fields(self)}
-        if unknown:
-            raise ValueError(
-                f"unknown scenario field(s) {sorted(unknown)}; valid fields: {sorted(f.name for f in fields(self))}"
-            )
+        """A copy with ``overrides`` (ScenarioConfig fields); an unknown field is named with the
+        closest valid one, a bad value with its allowed range (``ValueError``)."""
+        check_keys("ScenarioConfig", overrides, _RULES, what="scenario field")
         return dataclasses.replace(self, **overrides)
 
     @property
@@ -210,40 +211,46 @@ class EnvParams:
 MAX_PEAK_RATE = 80.0  # packets/slot at a GU: exp(-80) = 1.8e-35 is still a normal float32
 
 
-def _range(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False, integer: bool = False):
-    def check(name: str, value: Any) -> None:
-        kind = "an integer" if integer else "a number"
-        ok_type = isinstance(value, int) and not isinstance(value, bool) if integer else (
-            isinstance(value, (int, float)) and not isinstance(value, bool)
-        )
-        if not ok_type:
-            raise ValueError(f"{name}={value!r} must be {kind} in {_fmt(lo, hi, lo_open, hi_open)}")
-        bad = (
-            not math.isfinite(value)
-            or (value <= lo if lo_open else value < lo)
-            or (value >= hi if hi_open else value > hi)
-        )
-        if bad:
-            raise ValueError(f"{name}={value!r} is out of range: allowed {_fmt(lo, hi, lo_open, hi_open)}")
-
-    return check
+# A rule is (predicate, what is allowed); one table serves ScenarioConfig and the CLI's checks.
+Rule = tuple[Callable[[Any], bool], str]
 
 
-def _fmt(lo, hi, lo_open, hi_open) -> str:
-    return f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+def _range(
+    lo: float, hi: float, lo_open: bool = False, hi_open: bool = False, integer: bool = False
+) -> Rule:
+    kind = "an integer" if integer else "a number"
+    if math.isinf(lo) and math.isinf(hi):
+        return is_number, "a finite number"
+
+    def ok(value: Any) -> bool:
+        return (is_int(value) or not integer) and in_range(value, lo, hi, lo_open, hi_open)
+
+    return ok, f"{kind} in the allowed range {interval(lo, hi, lo_open, hi_open)}"
 
 
-def _choice(options: tuple[str, ...]):
-    def check(name: str, value: Any) -> None:
-        if value not in options:
-            raise ValueError(f"{name}={value!r} is not allowed: choose one of {list(options)}")
-
-    return check
+def _choice(options: tuple[str, ...]) -> Rule:
+    return (lambda value: isinstance(value, str) and value in options), f"one of {list(options)}"
 
 
-def _boolean(name: str, value: Any) -> None:
-    if not isinstance(value, bool):
-        raise ValueError(f"{name}={value!r} must be a bool (True or False)")
+_boolean: Rule = (lambda value: isinstance(value, bool)), "a bool (true or false)"
+
+
+def _check_field(owner: str, name: str, value: Any) -> None:
+    ok, expected = _RULES[name]
+    check(owner, name, value, ok(value), expected)
+
+
+def validate_overrides(overrides: dict, owner: str = "scenario") -> None:
+    """Check a dict of ScenarioConfig overrides (as ``--set scenario.KEY=VALUE`` gives them)
+    without building anything: unknown keys (with the closest valid one), types and ranges, then
+    the cross-field rules. Messages start with ``owner.<field>`` (``scenario.num_gus=0 must
+    be ...``); raises ``ValueError``."""
+    if not isinstance(overrides, dict):
+        raise ValueError(f"{owner}={overrides!r} must be a dict of ScenarioConfig fields")
+    check_keys(owner, overrides, _RULES)
+    for name, value in overrides.items():
+        _check_field(owner, name, value)
+    ScenarioConfig().replace(**overrides)
 
 
 _RULES = {

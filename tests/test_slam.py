@@ -110,6 +110,9 @@ def test_cli_train_writes_a_run_folder_and_evaluate_reads_it(tmp_path, capsys):
         (["sweep"], "at least one --grid"),
         (["sweep", "--grid", "follower=static,patrol"], "fixes array shapes"),
         (["sweep", "--grid", "jamming_power_dbm=18,99"], "jamming_power_dbm=99"),
+        (["train", "--set", "ppo.num_env=5"], "did you mean ppo.num_envs?"),
+        (["train", "--set", "ppo.gamma=abc"], "ppo.gamma='abc' must be a number"),
+        (["train", "--set", "scenario.num_guss=5"], "did you mean scenario.num_gus?"),
     ],
 )
 def test_cli_errors_are_one_line_and_exit_2(argv, message, capsys):

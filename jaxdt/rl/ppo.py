@@ -46,6 +46,7 @@ from flax import struct
 from jaxdt import parallel
 from jaxdt.rl.distributions import make_distribution_head
 from jaxdt.rl.networks import ACTIVATIONS, Actor, Critic, init_actor_critic
+from jaxdt.validation import check, check_keys, in_range, interval, is_int, is_number
 
 
 # --- configuration ------------------------------------------------------------------------------
@@ -80,51 +81,19 @@ class PPOConfig:
     log_every: int = 0  # print progress every this many updates; 0 = silent
 
     def __post_init__(self):
-        def check(name, ok, expected):
-            if not ok:
-                raise ValueError(f"PPOConfig.{name}={getattr(self, name)!r} must be {expected}")
-
-        for name in ("total_timesteps", "num_envs", "num_steps", "num_epochs", "num_minibatches"):
-            value = getattr(self, name)
-            check(name, isinstance(value, int) and value >= 1, "an integer >= 1")
-        check("gamma", 0.0 < self.gamma <= 1.0, "in (0, 1]")
-        check("gae_lambda", 0.0 <= self.gae_lambda <= 1.0, "in [0, 1]")
-        check("clip_eps", 0.0 < self.clip_eps < 1.0, "in (0, 1)")
-        check("vf_clip_eps", self.vf_clip_eps >= 0.0, ">= 0 (0 disables value clipping)")
-        check("ent_coef", self.ent_coef >= 0.0, ">= 0")
-        check("vf_coef", self.vf_coef > 0.0, "> 0")
-        check("max_grad_norm", self.max_grad_norm > 0.0, "> 0")
-        check("actor_lr", 0.0 < self.actor_lr < 1.0, "in (0, 1)")
-        check("critic_lr", 0.0 < self.critic_lr < 1.0, "in (0, 1)")
-        check("adam_eps", self.adam_eps > 0.0, "> 0")
-        check(
-            "hidden_sizes",
-            isinstance(self.hidden_sizes, tuple)
-            and len(self.hidden_sizes) > 0
-            and all(isinstance(w, int) and w >= 1 for w in self.hidden_sizes),
-            "a non-empty tuple of integers >= 1",
-        )
-        check("activation", self.activation in ACTIVATIONS, f"one of {sorted(ACTIVATIONS)}")
-        check("init_log_std", -5.0 <= self.init_log_std <= 2.0, "in [-5, 2]")
-        check("reward_scale", math.isfinite(self.reward_scale) and self.reward_scale > 0, "> 0")
-        check("bonus_coef", math.isfinite(self.bonus_coef), "finite")
-        check(
-            "bonus_coef",
-            self.bonus_coef == 0.0 or self.bonus_info_key is not None,
-            "0 unless bonus_info_key names the info entry it weights",
-        )
-        check("log_info_keys", isinstance(self.log_info_keys, tuple), "a tuple of strings")
-        check("log_every", isinstance(self.log_every, int) and self.log_every >= 0, ">= 0")
-        check(
-            "num_minibatches",
-            self.batch_size % self.num_minibatches == 0,
-            f"a divisor of num_envs * num_steps = {self.batch_size}",
-        )
-        check(
-            "total_timesteps",
-            self.total_timesteps >= self.batch_size,
-            f">= num_envs * num_steps = {self.batch_size}",
-        )
+        # per-field rules first (types before arithmetic), then the rules that tie fields together
+        for name, value in vars(self).items():
+            _check_field("PPOConfig", name, value)
+        bonus_ok = self.bonus_coef == 0.0 or self.bonus_info_key is not None
+        expected = "0 unless bonus_info_key names the info entry it weights"
+        check("PPOConfig", "bonus_coef", self.bonus_coef, bonus_ok, expected)
+        batch = self.batch_size
+        divides = batch % self.num_minibatches == 0
+        expected = f"a divisor of num_envs * num_steps = {batch}"
+        check("PPOConfig", "num_minibatches", self.num_minibatches, divides, expected)
+        enough = self.total_timesteps >= batch
+        expected = f">= num_envs * num_steps = {batch}"
+        check("PPOConfig", "total_timesteps", self.total_timesteps, enough, expected)
 
     @property
     def batch_size(self) -> int:
@@ -158,7 +127,90 @@ class PPOConfig:
         return cls(**{**base, **overrides})
 
 
+# --- PPOConfig's per-field rules: (predicate, what is allowed); also used for --set ppo.KEY -----
+
+
+def _ints(lo: int) -> tuple[Callable[[Any], bool], str]:
+    return (lambda v: is_int(v) and v >= lo), f"an integer >= {lo}"
+
+
+def _numbers(lo: float, hi: float, lo_open: bool, hi_open: bool, note: str = ""):
+    if math.isinf(hi):
+        allowed = f"a number {'>' if lo_open else '>='} {lo:g}{note}"
+    else:
+        allowed = f"a number in {interval(lo, hi, lo_open, hi_open)}{note}"
+    return (lambda v: in_range(v, lo, hi, lo_open, hi_open)), allowed
+
+
+def _strings(v: Any) -> bool:
+    return isinstance(v, tuple) and all(isinstance(s, str) for s in v)
+
+
+_INF = math.inf
+_BOOL = (lambda v: isinstance(v, bool)), "a bool (true or false)"
+_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "total_timesteps": _ints(1),
+    "num_envs": _ints(1),
+    "num_steps": _ints(1),
+    "num_epochs": _ints(1),
+    "num_minibatches": _ints(1),
+    "gamma": _numbers(0.0, 1.0, True, False),
+    "gae_lambda": _numbers(0.0, 1.0, False, False),
+    "clip_eps": _numbers(0.0, 1.0, True, True),
+    "vf_clip_eps": _numbers(0.0, _INF, False, True, " (0 disables value clipping)"),
+    "ent_coef": _numbers(0.0, _INF, False, True),
+    "vf_coef": _numbers(0.0, _INF, True, True),
+    "max_grad_norm": _numbers(0.0, _INF, True, True),
+    "actor_lr": _numbers(0.0, 1.0, True, True),
+    "critic_lr": _numbers(0.0, 1.0, True, True),
+    "anneal_lr": _BOOL,
+    "adam_eps": _numbers(0.0, _INF, True, True),
+    "normalize_advantages": _BOOL,
+    "hidden_sizes": (
+        lambda v: isinstance(v, tuple) and len(v) > 0 and all(is_int(w) and w >= 1 for w in v),
+        "a non-empty tuple (JSON list) of integers >= 1",
+    ),
+    "activation": (
+        lambda v: isinstance(v, str) and v in ACTIVATIONS,
+        f"one of {sorted(ACTIVATIONS)}",
+    ),
+    "init_log_std": _numbers(-5.0, 2.0, False, False),
+    "reward_scale": _numbers(0.0, _INF, True, True),
+    "bonus_info_key": (lambda v: v is None or isinstance(v, str), "null or an info key (a string)"),
+    "bonus_coef": (is_number, "a finite number"),
+    "log_info_keys": (_strings, "a tuple (JSON list) of info keys (strings)"),
+    "log_every": _ints(0),
+}
+assert set(_RULES) == set(PPOConfig.__dataclass_fields__), "every PPOConfig field needs a rule"
+_TUPLES = ("hidden_sizes", "log_info_keys")
+
+
+def _check_field(owner: str, name: str, value: Any) -> None:
+    ok, expected = _RULES[name]
+    check(owner, name, value, ok(value), expected)
+
+
+def validate_overrides(overrides: dict) -> None:
+    """Check a dict of PPOConfig overrides (``--set ppo.KEY=VALUE``, ``SlamConfig.ppo``) before
+    anything is built: an unknown key is named with the closest valid one, a value of the wrong
+    type or range with what is allowed. JSON lists stand for the tuple fields (``hidden_sizes``,
+    ``log_info_keys``). Rules that tie fields together (``num_minibatches`` dividing the batch)
+    need the caller's defaults and are checked when the ``PPOConfig`` is built.
+
+    Raises ``ValueError`` whose message starts with ``ppo.<field>``.
+    """
+    if not isinstance(overrides, dict):
+        raise ValueError(f"ppo={overrides!r} must be a dict of PPOConfig fields")
+    check_keys("ppo", overrides, _RULES)
+    for name, value in overrides.items():
+        ok, expected = _RULES[name]
+        as_built = tuple(value) if name in _TUPLES and isinstance(value, list) else value
+        check("ppo", name, value, ok(as_built), expected)
+
+
 # --- the state the loop carries -----------------------------------------------------------------
+
+
 @struct.dataclass
 class TrainState:
     """Network parameters ``{"actor", "critic"}``, optimiser state and gradient-step count."""
