@@ -150,6 +150,18 @@ def slam_config(raw: dict):
     return cfg
 
 
+def changed_fields(old, new, may_change: tuple[str, ...]) -> list[str]:
+    """Fields (other than ``may_change``) whose values differ between two configs, compared as
+    canonical JSON (what a resumed run's checkpoint compares)."""
+    from jaxdt import runs
+
+    def canon(x) -> str:
+        return json.dumps(runs.to_jsonable(x), sort_keys=True)
+
+    names = [f.name for f in dataclasses.fields(old) if f.name not in may_change]
+    return [n for n in names if canon(getattr(old, n)) != canon(getattr(new, n))]
+
+
 def check_mesh(pcfg, mesh) -> None:
     """The sharded batch axes must split over the devices: checked before a folder exists."""
     from jaxdt import parallel
@@ -193,6 +205,11 @@ def cmd_train(args) -> int:
                 f"{str(run / 'config.json')!r} must hold a JSON object of SlamConfig fields"
             )
         cfg = slam_config(apply_overrides(saved, args.set or []))
+        changed = changed_fields(slam_config(saved), cfg, may_change=("rounds", "log"))
+        if changed:
+            raise UsageError(
+                f"--resume {args.resume}: only rounds and log may change on resume, not {changed}"
+            )
     else:
         cfg = slam_config(apply_overrides(load_config(args.config), args.set or []))
     devices = jax.devices()

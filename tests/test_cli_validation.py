@@ -258,6 +258,8 @@ def test_unreadable_config_file(out_dir, tmp_path):
         (["ppo.gamma=abc"], "ppo.gamma='abc'"),
         (["scenario.num_gus=0"], "scenario.num_gus=0"),
         (["roundz=3"], "did you mean rounds?"),
+        (["kappa=0.9", "rounds=4"], "only rounds and log may change on resume, not ['kappa']"),
+        (["scenario.num_gus=12"], "not ['scenario']"),
     ],
 )
 def test_resume_validates_before_touching_the_run(tmp_path, monkeypatch, sets, needle):
@@ -469,3 +471,13 @@ def test_validation_helpers():
     with pytest.raises(ValueError, match=r"^Owner\.x=-1 must be >= 0$"):
         validation.check("Owner", "x", -1, False, ">= 0")
     validation.check("Owner", "x", 1, True, ">= 0")
+
+
+def test_resume_allows_rounds_and_log_only():
+    saved = dataclasses.asdict(slam.SlamConfig(rounds=2, ppo={"hidden_sizes": [32, 32]}))
+    saved = json.loads(json.dumps(saved))  # as config.json holds it
+    old = cli.slam_config(saved)
+    more = cli.slam_config(cli.apply_overrides(saved, ["rounds=5", "log=false"]))
+    assert cli.changed_fields(old, more, may_change=("rounds", "log")) == []
+    other = cli.slam_config(cli.apply_overrides(saved, ["ppo.hidden_sizes=[64, 64]"]))
+    assert cli.changed_fields(old, other, may_change=("rounds", "log")) == ["ppo"]
