@@ -1,4 +1,4 @@
-"""One way to reject a bad setting: a one-line ``ValueError``/``TypeError`` that names the field.
+"""One way to reject a bad setting: a one-line ``ValueError`` that names the field and the value.
 
 Configs (``ScenarioConfig``, ``PPOConfig``, ``SlamConfig``, ...) and the CLI all validate with
 these helpers, so every bad setting reads the same whichever door it came through::
