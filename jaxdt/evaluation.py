@@ -28,16 +28,15 @@ episode noise of one policy; claims across seeds use the per-seed means (``evalu
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable, Mapping
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdt.experiments import stats
+from jaxdt import stats
+from jaxdt.rollout import PolicyAct
 
 # 0x5EED_E7A1 ("seed eval"): the fold_in datum that separates the evaluation keys of a seed from
 # its training keys; changing it changes every evaluation number.
@@ -53,22 +52,7 @@ def heldout_key(seed: int) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_KEY_OFFSET)
 
 
-@dataclasses.dataclass(frozen=True)
-class Act:
-    """``act(actor_params, obs, key, mask=None) -> env action`` of an actor network.
-
-    A frozen dataclass rather than a closure so that equal policies hash equal and ``evaluate``'s
-    compiled program is reused across calls. obs: [obs_dim]; the key is ignored when greedy.
-    """
-
-    actor: Any  # jaxdt.rl.networks.Actor
-    head: Any  # the head of jaxdt.rl.distributions.make_distribution_head
-    deterministic: bool
-
-    def __call__(self, actor_params, obs, key, mask=None):
-        dist = self.actor.apply(actor_params, obs, mask)
-        raw = dist.mode() if self.deterministic else dist.sample(seed=key)
-        return self.head.to_action(raw)
+Act = PolicyAct  # the one policy -> action (jaxdt.rollout)
 
 
 def make_act(actor, head, deterministic: bool) -> Act:
@@ -76,7 +60,7 @@ def make_act(actor, head, deterministic: bool) -> Act:
 
     actor, head: from ``jaxdt.rl.ppo.make_actor_critic(pcfg, env, params)`` (its 1st and 3rd).
     """
-    return Act(actor, head, bool(deterministic))
+    return PolicyAct(actor, head, bool(deterministic))
 
 
 def make_acts(actor, head) -> dict[str, Act]:

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxdt
-from jaxdt import parallel
+from jaxdt import parallel, validation
 from jaxdt.envs.secure_uav import STATIC_FIELDS, SecureUAV
 from jaxdt.rl import ppo
 
@@ -57,8 +57,7 @@ class SweepConfig:
 
     def __post_init__(self):
         def check(name, ok, expected):
-            if not ok:
-                raise ValueError(f"SweepConfig.{name}={getattr(self, name)!r} must be {expected}")
+            validation.check("SweepConfig", name, getattr(self, name), ok, expected)
 
         check("grid", isinstance(self.grid, dict) and len(self.grid) > 0, "a non-empty dict field -> list of values")
         fields_ = {f.name for f in dataclasses.fields(jaxdt.ScenarioConfig)}

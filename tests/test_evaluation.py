@@ -9,7 +9,7 @@ import pytest
 
 import jaxdt
 from jaxdt import evaluation as ev
-from jaxdt.experiments import stats
+from jaxdt import stats
 from jaxdt.rl import networks, ppo
 
 E, T = 4, 6

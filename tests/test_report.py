@@ -7,8 +7,8 @@ import subprocess
 
 import pytest
 
-from jaxdt import provenance
-from jaxdt.experiments import report, stats
+from jaxdt import provenance, stats
+from jaxdt.experiments import report
 
 
 def _result(commit="0123456789abcdef", diff=0.3):

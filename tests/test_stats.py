@@ -1,4 +1,4 @@
-"""jaxdt.experiments.stats against scipy.stats directly and hand-checked datasets."""
+"""jaxdt.stats against scipy.stats directly and hand-checked datasets."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from jaxdt.experiments import stats
+from jaxdt import stats
 
 
 def test_mean_ci_uses_the_exact_t_quantile():

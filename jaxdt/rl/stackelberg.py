@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxdt
+from jaxdt import validation
 from jaxdt.envs.views import FollowerView, LeaderView
 from jaxdt.rl import ppo
 from jaxdt.rl.networks import Actor
@@ -78,8 +79,7 @@ class StackelbergConfig:
 
     def __post_init__(self):
         def check(name, ok, expected):
-            if not ok:
-                raise ValueError(f"StackelbergConfig.{name}={getattr(self, name)!r} must be {expected}")
+            validation.check("StackelbergConfig", name, getattr(self, name), ok, expected)
 
         for name in ("phases", "leader_timesteps", "follower_timesteps", "eval_envs", "eval_episodes"):
             value = getattr(self, name)

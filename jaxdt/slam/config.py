@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import jaxdt
+from jaxdt import config, validation
 from jaxdt.rl import ppo
 
 METHODS = ("dt-rppo", "dt-ppo", "ideal-ppo")
@@ -27,11 +27,6 @@ _LEARNERS = {
         hidden_sizes=(128, 128), anneal_lr=False,
     ),
 }  # fmt: skip
-
-
-def _check(owner, name, value, ok, expected):
-    if not ok:
-        raise ValueError(f"{owner}.{name}={value!r} must be {expected}")
 
 
 @dataclass(frozen=True)
@@ -65,14 +60,9 @@ class SlamConfig:
 
     def __post_init__(self):
         def check(name, ok, expected):
-            _check("SlamConfig", name, getattr(self, name), ok, expected)
+            validation.check("SlamConfig", name, getattr(self, name), ok, expected)
 
-        def is_int(x):
-            return isinstance(x, int) and not isinstance(x, bool)
-
-        def is_num(x):
-            return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
+        is_int, is_num = validation.is_int, validation.is_number
         check("method", self.method in METHODS, f"one of {list(METHODS)}")
         check("preset", self.preset in PRESETS, f"one of {list(PRESETS)}")
         check("ideal_budget", self.ideal_budget in IDEAL_BUDGETS, f"one of {list(IDEAL_BUDGETS)}")
@@ -87,12 +77,13 @@ class SlamConfig:
               "None or an integer >= 1")  # fmt: skip
         check("kappa", is_num(self.kappa) and self.kappa >= 0, "a number >= 0")
         check("delta_min", is_num(self.delta_min) and self.delta_min >= 0, "a number >= 0")
-        check("demand_forget", is_num(self.demand_forget) and 0.0 < self.demand_forget <= 1.0, "in (0, 1]")
+        check("demand_forget", is_num(self.demand_forget) and 0.0 < self.demand_forget <= 1.0, "a number in (0, 1]")
         check("log", isinstance(self.log, bool), "true or false")
         check("scenario", isinstance(self.scenario, dict), "a dict of ScenarioConfig overrides")
         check("ppo", isinstance(self.ppo, dict), "a dict of PPOConfig overrides")
-        self.scenario_config()  # validates the scenario overrides now
-        self.ppo_config(self.twin_timesteps)  # ... and the learner's
+        config.validate_overrides(self.scenario)  # names the field: scenario.<name>
+        ppo.validate_overrides(self.ppo)  # ppo.<name>
+        self.ppo_config(self.twin_timesteps)  # ... and the rules that tie the learner's fields
 
     @property
     def kappa_value(self) -> float:
