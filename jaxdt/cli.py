@@ -39,6 +39,7 @@ BENCHMARKS = (
     "ppo_throughput",
     "scaling",
     "profile_step",
+    "slam_seeds",
 )
 
 
