@@ -48,8 +48,17 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
 
 # (rings, angles, refine); the default (1, 8, True) is marked in the output
-GRIDS = [(1, 3, False), (1, 4, False), (1, 4, True), (1, 8, False), (1, 6, True), (1, 8, True), (1, 16, False),
-         (1, 16, True), (2, 8, True)]
+GRIDS = [
+    (1, 3, False),
+    (1, 4, False),
+    (1, 4, True),
+    (1, 8, False),
+    (1, 6, True),
+    (1, 8, True),
+    (1, 16, False),
+    (1, 16, True),
+    (2, 8, True),
+]
 ORACLE = (12, 48, True)
 
 
@@ -59,7 +68,9 @@ class PredictedSlotOnly(SecureUAV):
     follower's is what any candidate grid pays before its first candidate."""
 
     def follow(self, state, uav_pos, dec, params, bs, exo=None):
-        plan = eavesdropper.expected_plan(state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs)
+        plan = eavesdropper.expected_plan(
+            state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs
+        )
         zero = jnp.zeros(())
         # a vanishing dependence on the result keeps XLA from dropping the work; nothing moves
         return state.ea_pos + 1e-30 * self.work(state, uav_pos, dec, params, plan), zero, zero
@@ -72,7 +83,9 @@ class OneCandidate(PredictedSlotOnly):
     """As ``PredictedSlotOnly`` and the score of one candidate (staying): a grid of size 1."""
 
     def work(self, state, uav_pos, dec, params, plan):
-        score = eavesdropper.safe_scores(state.ea_pos[None], state.world, uav_pos, plan, dec, params)[0]
+        score = eavesdropper.safe_scores(
+            state.ea_pos[None], state.world, uav_pos, plan, dec, params
+        )[0]
         return jnp.maximum(score, 0.0)
 
 
@@ -92,13 +105,16 @@ def sample_states(env, params, num_envs: int, num_steps: int, every: int, key):
             state, key = carry
             key, k_act, k_step, k_next = jax.random.split(key, 4)
             act = jax.vmap(space.sample)(jax.random.split(k_act, num_envs))
-            _, state, *_ = jax.vmap(env.step, (0, 0, 0, None))(jax.random.split(k_step, num_envs), state, act, params)
+            _, state, *_ = jax.vmap(env.step, (0, 0, 0, None))(
+                jax.random.split(k_step, num_envs), state, act, params
+            )
             return (state, key), (state, jax.vmap(space.sample)(jax.random.split(k_next, num_envs)))
 
         _, out = jax.lax.scan(body, (state, key), None, length=num_steps)
         return out
 
     states, acts = jax.jit(collect)(key)
+
     def pick(tree):  # every ``every``-th slot, [T, N, ...] -> [T / every * N, ...]
         return jax.tree.map(lambda a: a[every - 1 :: every].reshape(-1, *a.shape[2:]), tree)
 
@@ -115,7 +131,9 @@ def achieved(cfg, states, acts, params):
         pos = eavesdropper.best_response(
             cfg, state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs
         )
-        plan = eavesdropper.expected_plan(state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs)
+        plan = eavesdropper.expected_plan(
+            state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs
+        )
         return eavesdropper.safe_scores(pos[None], state.world, uav_pos, plan, dec, params)[0]
 
     # lax.map over chunks keeps the dense oracle's [chunk, 625, Q] intermediates small
@@ -123,13 +141,18 @@ def achieved(cfg, states, acts, params):
     if states.time.shape[0] % chunk:
         raise ValueError(f"{states.time.shape[0]} states is not a multiple of the chunk {chunk}")
     tree = jax.tree.map(lambda a: a.reshape(-1, chunk, *a.shape[1:]), (states, acts))
-    return np.asarray(jax.jit(lambda t: jax.lax.map(lambda c: jax.vmap(one)(*c), t))(tree)).reshape(-1)
+    return np.asarray(jax.jit(lambda t: jax.lax.map(lambda c: jax.vmap(one)(*c), t))(tree)).reshape(
+        -1
+    )
 
 
 def timed(envs: dict, params: dict, num_envs: int, num_steps: int, repeats: int) -> dict:
     """steps/s of each env's rollout: all compiled first, then timed interleaved, best of ``repeats``."""
     mesh = Mesh(np.array(jax.devices()), ("batch",))
-    keys = jax.device_put(jax.random.split(jax.random.PRNGKey(0), num_envs), NamedSharding(mesh, PartitionSpec("batch")))
+    keys = jax.device_put(
+        jax.random.split(jax.random.PRNGKey(0), num_envs),
+        NamedSharding(mesh, PartitionSpec("batch")),
+    )
     fns = {}
     for name, env in envs.items():
         fns[name] = make_rollout(env, params[name], num_envs, num_steps)
@@ -157,8 +180,15 @@ def main(argv=None):
 
     env, params = jaxdt.make("SecureUAV-v0")
     default = (env.cfg.ea_rings, env.cfg.ea_angles, env.cfg.ea_refine)
-    states, acts = sample_states(env, params, 64 if args.quick else 512, 20 if args.quick else 60, 10, jax.random.PRNGKey(1))
-    oracle = achieved(env.cfg.replace(ea_rings=ORACLE[0], ea_angles=ORACLE[1], ea_refine=ORACLE[2]), states, acts, params)
+    states, acts = sample_states(
+        env, params, 64 if args.quick else 512, 20 if args.quick else 60, 10, jax.random.PRNGKey(1)
+    )
+    oracle = achieved(
+        env.cfg.replace(ea_rings=ORACLE[0], ea_angles=ORACLE[1], ea_refine=ORACLE[2]),
+        states,
+        acts,
+        params,
+    )
     active = oracle > 1e-6
     print(f"{active.size} states, the dense optimum eavesdrops in {active.mean():.0%} of them")
 
@@ -167,7 +197,9 @@ def main(argv=None):
 
     envs, env_params = {}, {}
     for g in grids:
-        envs[name(g)], env_params[name(g)] = jaxdt.make("SecureUAV-v0", ea_rings=g[0], ea_angles=g[1], ea_refine=g[2])
+        envs[name(g)], env_params[name(g)] = jaxdt.make(
+            "SecureUAV-v0", ea_rings=g[0], ea_angles=g[1], ea_refine=g[2]
+        )
     envs["static"], env_params["static"] = jaxdt.make("SecureUAV-v0", follower="static")
     for cls in (PredictedSlotOnly, OneCandidate):
         envs[cls.__name__], env_params[cls.__name__] = cls(env.cfg), params
@@ -175,11 +207,19 @@ def main(argv=None):
 
     rows = []
     for g in grids:
-        ratio = achieved(env.cfg.replace(ea_rings=g[0], ea_angles=g[1], ea_refine=g[2]), states, acts, params)[active]
+        ratio = achieved(
+            env.cfg.replace(ea_rings=g[0], ea_angles=g[1], ea_refine=g[2]), states, acts, params
+        )[active]
         ratio = ratio / oracle[active]
         row = {
-            "rings": g[0], "angles": g[1], "refine": g[2], "candidates": num_candidates(*g), "default": g == default,
-            "steps_per_s": speed[name(g)], "ratio_mean": float(ratio.mean()), "ratio_p5": float(np.percentile(ratio, 5)),
+            "rings": g[0],
+            "angles": g[1],
+            "refine": g[2],
+            "candidates": num_candidates(*g),
+            "default": g == default,
+            "steps_per_s": speed[name(g)],
+            "ratio_mean": float(ratio.mean()),
+            "ratio_p5": float(np.percentile(ratio, 5)),
             "share_ge_0.99": float((ratio >= 0.99).mean()),
         }
         rows.append(row)
@@ -189,26 +229,46 @@ def main(argv=None):
             + ("   <- default" if row["default"] else "")
         )
     print(f"static follower (no best response): {speed['static']:9,.0f} steps/s")
-    print(f"fixed part: predicted slot only {speed['PredictedSlotOnly']:9,.0f} steps/s, "
-          f"+ one candidate {speed['OneCandidate']:9,.0f} steps/s")
+    print(
+        f"fixed part: predicted slot only {speed['PredictedSlotOnly']:9,.0f} steps/s, "
+        f"+ one candidate {speed['OneCandidate']:9,.0f} steps/s"
+    )
     us = {k: 1e6 / v for k, v in speed.items()}
     fixed = {
         "predicted_slot_us": us["PredictedSlotOnly"] - us["static"],
         "one_candidate_us": us["OneCandidate"] - us["static"],
         "budget_at_200k_us": 1e6 / 200_000 - us["static"],
     }
-    print(f"per env step: the predicted slot costs {fixed['predicted_slot_us']:.2f} us, with one candidate "
-          f"{fixed['one_candidate_us']:.2f} us; a 200k steps/s target leaves {fixed['budget_at_200k_us']:.2f} us "
-          "beyond the static follower's step")
+    print(
+        f"per env step: the predicted slot costs {fixed['predicted_slot_us']:.2f} us, with one candidate "
+        f"{fixed['one_candidate_us']:.2f} us; a 200k steps/s target leaves {fixed['budget_at_200k_us']:.2f} us "
+        "beyond the static follower's step"
+    )
     res = {
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "devices": len(jax.devices())},
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "devices": len(jax.devices()),
+        },
         "versions": {"jax": jax.__version__, "jaxdt": jaxdt.__version__},
         "command": "python benchmarks/best_response.py" + (" --quick" if args.quick else ""),
-        "num_envs": num_envs, "steps_per_rollout": num_steps, "repeats": repeats,
-        "states": int(active.size), "states_with_eavesdropping": int(active.sum()),
-        "oracle": {"rings": ORACLE[0], "angles": ORACLE[1], "refine": ORACLE[2], "candidates": num_candidates(*ORACLE)},
-        "grids": rows, "static_steps_per_s": speed["static"],
-        "fixed_part_steps_per_s": {"predicted_slot_only": speed["PredictedSlotOnly"], "one_candidate": speed["OneCandidate"]},
+        "num_envs": num_envs,
+        "steps_per_rollout": num_steps,
+        "repeats": repeats,
+        "states": int(active.size),
+        "states_with_eavesdropping": int(active.sum()),
+        "oracle": {
+            "rings": ORACLE[0],
+            "angles": ORACLE[1],
+            "refine": ORACLE[2],
+            "candidates": num_candidates(*ORACLE),
+        },
+        "grids": rows,
+        "static_steps_per_s": speed["static"],
+        "fixed_part_steps_per_s": {
+            "predicted_slot_only": speed["PredictedSlotOnly"],
+            "one_candidate": speed["OneCandidate"],
+        },
         "fixed_part_us_per_step": fixed,
     }
     stem = "best_response_quick" if args.quick else "best_response"
@@ -230,15 +290,42 @@ def plot(res: dict, path: pathlib.Path) -> None:
         label = f"{r['rings']}x{r['angles']}{'+r' if r['refine'] else ''}"
         colour = "C3" if r["default"] else "C0"
         ax[0].plot(r["candidates"], r["steps_per_s"], "o", color=colour)
-        ax[0].annotate(label, (r["candidates"], r["steps_per_s"]), fontsize=7, xytext=(3, 3), textcoords="offset points")
-        ax[1].errorbar(r["candidates"], r["ratio_mean"], yerr=[[r["ratio_mean"] - r["ratio_p5"]], [0]], fmt="o",
-                       color=colour, capsize=3)
-        ax[1].annotate(label, (r["candidates"], r["ratio_mean"]), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ax[0].axhline(res["static_steps_per_s"], color="k", ls="--", label="static follower (no best response)")
-    ax[0].set(xlabel="candidates per step", ylabel="env steps / s", title=f"cost ({res['num_envs']} envs, red = default)")
+        ax[0].annotate(
+            label,
+            (r["candidates"], r["steps_per_s"]),
+            fontsize=7,
+            xytext=(3, 3),
+            textcoords="offset points",
+        )
+        ax[1].errorbar(
+            r["candidates"],
+            r["ratio_mean"],
+            yerr=[[r["ratio_mean"] - r["ratio_p5"]], [0]],
+            fmt="o",
+            color=colour,
+            capsize=3,
+        )
+        ax[1].annotate(
+            label,
+            (r["candidates"], r["ratio_mean"]),
+            fontsize=7,
+            xytext=(3, 3),
+            textcoords="offset points",
+        )
+    ax[0].axhline(
+        res["static_steps_per_s"], color="k", ls="--", label="static follower (no best response)"
+    )
+    ax[0].set(
+        xlabel="candidates per step",
+        ylabel="env steps / s",
+        title=f"cost ({res['num_envs']} envs, red = default)",
+    )
     ax[0].legend(fontsize=8)
-    ax[1].set(xlabel="candidates per step", ylabel="E achieved / E of the dense grid",
-              title="quality (mean; bar down to the 5th percentile)")
+    ax[1].set(
+        xlabel="candidates per step",
+        ylabel="E achieved / E of the dense grid",
+        title="quality (mean; bar down to the 5th percentile)",
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 

@@ -47,7 +47,9 @@ def make_rollout(env, params, num_envs: int, num_steps: int):
             state, keys = carry
             split = jax.vmap(lambda k: jax.random.split(k, 3))(keys)
             action = jax.vmap(space.sample)(split[:, 1])
-            obs, state, reward, *_ = jax.vmap(env.step, (0, 0, 0, None))(split[:, 2], state, action, params)
+            obs, state, reward, *_ = jax.vmap(env.step, (0, 0, 0, None))(
+                split[:, 2], state, action, params
+            )
             return (state, split[:, 0]), reward
 
         _, rewards = jax.lax.scan(body, (state, keys), None, length=num_steps)
@@ -126,7 +128,11 @@ def main(argv=None):
     batches = [1, 64, 1024] if args.quick else [1, 64, 256, 1024, 4096, 16384]
     env, params = jaxdt.make("SecureUAV-v0")
     res: dict = {
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "devices": len(devices)},
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "devices": len(devices),
+        },
         "versions": {"jax": jax.__version__, "jaxdt": jaxdt.__version__},
         "command": "python benchmarks/env_throughput.py" + (" --quick" if args.quick else ""),
         "steps_per_rollout": steps,
@@ -135,8 +141,13 @@ def main(argv=None):
     print(f"devices: {devices}")
     # cores busy = process CPU time / wall time (both cores busy = 2.0): one device already keeps
     # most of them busy at large batches, which bounds what sharding over a second can add.
-    res["batch"] = {"sizes": batches, "one_device": [], "sharded": [],
-                    "cores_busy_one_device": [], "cores_busy_sharded": []}  # fmt: skip
+    res["batch"] = {
+        "sizes": batches,
+        "one_device": [],
+        "sharded": [],
+        "cores_busy_one_device": [],
+        "cores_busy_sharded": [],
+    }
     for b in batches:
         s1, c1 = time_jax_and_cores(env, params, b, steps, one)
         shard = len(all_devs) > 1 and b >= len(all_devs)
@@ -145,11 +156,15 @@ def main(argv=None):
         res["batch"]["sharded"].append(s2)
         res["batch"]["cores_busy_one_device"].append(c1)
         res["batch"]["cores_busy_sharded"].append(c2)
-        print(f"batch {b:6d}: {s1:12,.0f} steps/s on 1 device, {s2:12,.0f} on {len(all_devs)} devices"
-              f" (cores busy {c1:.2f} / {c2:.2f})")  # fmt: skip
+        print(
+            f"batch {b:6d}: {s1:12,.0f} steps/s on 1 device, {s2:12,.0f} on {len(all_devs)} devices"
+            f" (cores busy {c1:.2f} / {c2:.2f})"
+        )
     best = max(res["batch"]["sharded"] + res["batch"]["one_device"])
     res["best_steps_per_s"] = best
-    res["sharding_speedup_at_largest_batch"] = res["batch"]["sharded"][-1] / res["batch"]["one_device"][-1]
+    res["sharding_speedup_at_largest_batch"] = (
+        res["batch"]["sharded"][-1] / res["batch"]["one_device"][-1]
+    )
 
     np_rate = time_numpy(env.cfg, 200 if args.quick else 1000)
     res["numpy_steps_per_s"] = np_rate
@@ -165,7 +180,10 @@ def main(argv=None):
         res["followers"][kind] = time_jax(e, p, big, steps, all_devs)
         print(f"follower {kind:15s}: {res['followers'][kind]:12,.0f} steps/s (batch {big})")
 
-    res["num_gus"] = {"values": [10, 50, 100, 200] if not args.quick else [10, 50], "steps_per_s": []}
+    res["num_gus"] = {
+        "values": [10, 50, 100, 200] if not args.quick else [10, 50],
+        "steps_per_s": [],
+    }
     for q in res["num_gus"]["values"]:
         e, p = jaxdt.make("SecureUAV-v0", num_gus=q)
         res["num_gus"]["steps_per_s"].append(time_jax(e, p, big, steps, all_devs))
@@ -192,13 +210,21 @@ def plot(res: dict, path: pathlib.Path) -> None:
     fig, ax = plt.subplots(1, 3, figsize=(14, 4))
     b = res["batch"]
     ax[0].loglog(b["sizes"], b["one_device"], "o-", label="jaxdt, 1 device")
-    ax[0].loglog(b["sizes"], b["sharded"], "s-", label=f"jaxdt, {res['machine']['devices']} devices")
+    ax[0].loglog(
+        b["sizes"], b["sharded"], "s-", label=f"jaxdt, {res['machine']['devices']} devices"
+    )
     if res.get("numpy_steps_per_s"):
-        ax[0].axhline(res["numpy_steps_per_s"], color="k", ls="--", label="NumPy, one env at a time")
+        ax[0].axhline(
+            res["numpy_steps_per_s"], color="k", ls="--", label="NumPy, one env at a time"
+        )
     ax[0].set(xlabel="parallel envs", ylabel="env steps / s", title="SecureUAV-v0 throughput")
     ax[0].legend()
     ax[1].plot(res["num_gus"]["values"], res["num_gus"]["steps_per_s"], "o-")
-    ax[1].set(xlabel="number of GUs", ylabel="env steps / s", title=f"cost vs GUs (3 UAVs, {res['sweep_batch']} envs)")
+    ax[1].set(
+        xlabel="number of GUs",
+        ylabel="env steps / s",
+        title=f"cost vs GUs (3 UAVs, {res['sweep_batch']} envs)",
+    )
     ax[2].plot(res["num_uavs"]["values"], res["num_uavs"]["steps_per_s"], "o-")
     ax[2].set(xlabel="number of LE-UAVs", ylabel="env steps / s", title="cost vs UAVs (30 GUs)")
     fig.tight_layout()

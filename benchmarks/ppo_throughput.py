@@ -102,7 +102,9 @@ class FreeEnv(Environment):
         return self._space
 
 
-def dense_flops_per_step(obs_dim: int, param_size: int, hidden: tuple[int, ...], epochs: int) -> int:
+def dense_flops_per_step(
+    obs_dim: int, param_size: int, hidden: tuple[int, ...], epochs: int
+) -> int:
     """Multiply-add FLOPs of the actor and critic dense layers per env step: one forward pass of
     each in the rollout, then per epoch a forward pass, the weight gradients (as many FLOPs) and
     the activation gradients (the same less the first layer's, whose input is data)."""
@@ -167,8 +169,13 @@ def time_sharded(env, env_params, num_envs, num_steps, num_updates, repeats, min
     train = jax.jit(make_train(cfg, env, env_params, mesh=parallel.make_mesh(devices[:2])))
     first, best = best_time(train, (jax.random.PRNGKey(0),), repeats, min_time_s)
     steps = cfg.num_updates * cfg.batch_size
-    return {"num_envs": num_envs, "env_steps": steps, "compile_and_first_s": first, "run_s": best,
-            "steps_per_s": steps / best}  # fmt: skip
+    return {
+        "num_envs": num_envs,
+        "env_steps": steps,
+        "compile_and_first_s": first,
+        "run_s": best,
+        "steps_per_s": steps / best,
+    }
 
 
 def time_sb3(num_steps: int, total_timesteps: int) -> tuple[dict | None, str]:
@@ -216,20 +223,37 @@ def plot(result: dict, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(6, 4))
     rows = result["jax_1device"]
-    ax.plot([r["num_envs"] for r in rows], [r["steps_per_s"] for r in rows], "o-",
-            label="jaxdt PPO, 1 device")  # fmt: skip
+    ax.plot(
+        [r["num_envs"] for r in rows],
+        [r["steps_per_s"] for r in rows],
+        "o-",
+        label="jaxdt PPO, 1 device",
+    )
     two = [r for r in result["sharded_2devices"] if r]
     if two:
-        ax.plot([r["num_envs"] for r in two], [r["steps_per_s"] for r in two], "s--",
-                label="envs sharded over 2 host devices")  # fmt: skip
+        ax.plot(
+            [r["num_envs"] for r in two],
+            [r["steps_per_s"] for r in two],
+            "s--",
+            label="envs sharded over 2 host devices",
+        )
     ceiling = result.get("env_alone") or []
     if ceiling:
-        ax.plot([c["num_envs"] for c in ceiling], [c.get("sharded", c["one_device"]) for c in ceiling], "k^:",
-                label="the env alone, sharded (random actions): the ceiling")  # fmt: skip
+        ax.plot(
+            [c["num_envs"] for c in ceiling],
+            [c.get("sharded", c["one_device"]) for c in ceiling],
+            "k^:",
+            label="the env alone, sharded (random actions): the ceiling",
+        )
     free = result.get("learner_alone") or []
     if free:
-        ax.plot([c["num_envs"] for c in free], [c.get("sharded", c["one_device"]) for c in free], "v:",
-                color="C2", label="the learner alone (a free env), sharded: the other ceiling")  # fmt: skip
+        ax.plot(
+            [c["num_envs"] for c in free],
+            [c.get("sharded", c["one_device"]) for c in free],
+            "v:",
+            color="C2",
+            label="the learner alone (a free env), sharded: the other ceiling",
+        )
     ax.axhline(100_000, color="C3", lw=0.8, ls="--", label="target: 100k training steps/s")
     if result["sb3"]:
         ax.axhline(result["sb3"]["steps_per_s"], color="gray", ls=":", label="SB3 PPO, 1 env")
@@ -272,22 +296,31 @@ def main(argv=None) -> dict:
         cfg0.num_epochs,
     )
     peak = sgemm_gflops()
-    print(f"dense layers: {flops / 1e6:.3f} MFLOP per env step; this machine's sgemm peak "
-          f"{peak:.0f} GFLOP/s, so >= {flops / peak / 1e3:.1f} us per env step", flush=True)  # fmt: skip
+    print(
+        f"dense layers: {flops / 1e6:.3f} MFLOP per env step; this machine's sgemm peak "
+        f"{peak:.0f} GFLOP/s, so >= {flops / peak / 1e3:.1f} us per env step",
+        flush=True,
+    )
 
     rows, two, env_only, learner = [], [], [], []
     for n in num_envs:
         row = time_jax(env, env_params, n, args.num_steps, num_updates, repeats, min_time)
-        print(f"[1 device] num_envs {n:5d}: {row['steps_per_s']:10.0f} steps/s "
-              f"(run {row['run_s']:.2f} s, compile+first {row['compile_and_first_s']:.1f} s)",
-              flush=True)  # fmt: skip
+        print(
+            f"[1 device] num_envs {n:5d}: {row['steps_per_s']:10.0f} steps/s "
+            f"(run {row['run_s']:.2f} s, compile+first {row['compile_and_first_s']:.1f} s)",
+            flush=True,
+        )
         rows.append(row)
         r2 = time_sharded(env, env_params, n, args.num_steps, num_updates, repeats, min_time)
         if r2:
-            print(f"[2 devices, sharded] num_envs {n:5d}: {r2['steps_per_s']:10.0f} steps/s",
-                  flush=True)  # fmt: skip
+            print(
+                f"[2 devices, sharded] num_envs {n:5d}: {r2['steps_per_s']:10.0f} steps/s",
+                flush=True,
+            )
         two.append(r2)
-        one = env_throughput.time_jax(env, env_params, n, args.num_steps, devices[:1], min_time_s=min_time)
+        one = env_throughput.time_jax(
+            env, env_params, n, args.num_steps, devices[:1], min_time_s=min_time
+        )
         ceiling = {"num_envs": n, "one_device": one}
         row["share_of_env_ceiling"] = row["steps_per_s"] / one
         if r2:
@@ -296,9 +329,12 @@ def main(argv=None) -> dict:
             )
             r2["share_of_env_ceiling"] = r2["steps_per_s"] / ceiling["sharded"]
         env_only.append(ceiling)
-        print(f"[env alone]  num_envs {n:5d}: {ceiling['one_device']:10.0f} steps/s on 1 device"
-              + (f", {ceiling['sharded']:10.0f} sharded" if r2 else "")
-              + f" -> training runs at {row['share_of_env_ceiling']:.0%} of the env's own speed", flush=True)
+        print(
+            f"[env alone]  num_envs {n:5d}: {ceiling['one_device']:10.0f} steps/s on 1 device"
+            + (f", {ceiling['sharded']:10.0f} sharded" if r2 else "")
+            + f" -> training runs at {row['share_of_env_ceiling']:.0%} of the env's own speed",
+            flush=True,
+        )
         free = {"num_envs": n}
         free["one_device"] = time_jax(
             free_env, free_params, n, args.num_steps, num_updates, repeats, min_time
@@ -311,9 +347,13 @@ def main(argv=None) -> dict:
         best_free = max(free["one_device"], free.get("sharded", 0.0))
         free["dense_gflops_per_s"] = best_free * flops / 1e9
         learner.append(free)
-        print(f"[learner alone, free env] num_envs {n:5d}: {free['one_device']:10.0f} steps/s on 1 "
-              f"device" + (f", {free['sharded']:10.0f} sharded" if free_two else "")
-              + f" (dense layers at {free['dense_gflops_per_s']:.0f} GFLOP/s)", flush=True)
+        print(
+            f"[learner alone, free env] num_envs {n:5d}: {free['one_device']:10.0f} steps/s on 1 "
+            f"device"
+            + (f", {free['sharded']:10.0f} sharded" if free_two else "")
+            + f" (dense layers at {free['dense_gflops_per_s']:.0f} GFLOP/s)",
+            flush=True,
+        )
 
     if args.no_sb3:
         sb3, sb3_note = None, "skipped (--no-sb3)"
@@ -329,7 +369,11 @@ def main(argv=None) -> dict:
         if hasattr(env, "cfg")
         else None,
         "num_steps": args.num_steps,
-        "ppo": {"preset": "PPOConfig.paper", "num_epochs": cfg0.num_epochs, "num_minibatches": cfg0.num_minibatches},
+        "ppo": {
+            "preset": "PPOConfig.paper",
+            "num_epochs": cfg0.num_epochs,
+            "num_minibatches": cfg0.num_minibatches,
+        },
         "timing": "steps_per_s = total env steps / wall time of a later call (compile "
         f"excluded), best of >= {repeats} calls and >= {min_time} s of calls per row; includes "
         "rollouts, GAE and all gradient steps",

@@ -58,7 +58,11 @@ def program(what: str, follower: str, num_envs: int):
         env = FreeEnv(env, params)
         params = env.default_params
     cfg = ppo_config(num_envs, 50, 2)
-    return jax.jit(make_train(cfg, env, params)), (jax.random.PRNGKey(0),), cfg.num_updates * cfg.batch_size
+    return (
+        jax.jit(make_train(cfg, env, params)),
+        (jax.random.PRNGKey(0),),
+        cfg.num_updates * cfg.batch_size,
+    )
 
 
 def stack_frames(hlo: str) -> tuple[dict, dict]:
@@ -71,20 +75,28 @@ def stack_frames(hlo: str) -> tuple[dict, dict]:
             continue
         if section and line[:1].isdigit():
             i, rest = line.split(" ", 1)
-            tables[section][int(i)] = rest.strip('"') if section in ("FileNames", "FunctionNames") else dict(
-                (k, int(v)) for k, v in re.findall(r"(\w+)=(\d+)", rest)
+            tables[section][int(i)] = (
+                rest.strip('"')
+                if section in ("FileNames", "FunctionNames")
+                else dict((k, int(v)) for k, v in re.findall(r"(\w+)=(\d+)", rest))
             )
         elif section and not line.strip():
             section = None
-    files, funcs, locs, frames = (tables[k] for k in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"))
+    files, funcs, locs, frames = (
+        tables[k] for k in ("FileNames", "FunctionNames", "FileLocations", "StackFrames")
+    )
 
     def chain(fid: int) -> list[str]:
         out, seen = [], set()
         while fid in frames and fid not in seen:
             seen.add(fid)
             loc = locs[frames[fid]["file_location_id"]]
-            out.append(f"{files[loc['file_name_id']].split('/')[-1]}:{funcs.get(loc['function_name_id'], '?')}:{loc['line']}")
-            fid = frames[fid]["parent_frame_id"] - 1  # 1-based reference to the caller's frame; 0 = none
+            out.append(
+                f"{files[loc['file_name_id']].split('/')[-1]}:{funcs.get(loc['function_name_id'], '?')}:{loc['line']}"
+            )
+            fid = (
+                frames[fid]["parent_frame_id"] - 1
+            )  # 1-based reference to the caller's frame; 0 = none
         return out
 
     inst = {}
@@ -146,15 +158,24 @@ def main(argv=None):
         for f in {fr.rsplit(":", 1)[0] for fr in frames}:  # a function once, whichever lines
             by_function[f] += us
     res = {
-        "what": args.what, "follower": args.follower, "num_envs": args.num_envs, "env_steps": steps,
+        "what": args.what,
+        "follower": args.follower,
+        "num_envs": args.num_envs,
+        "env_steps": steps,
         "versions": {"jax": jax.__version__},
-        "command": "python benchmarks/profile_step.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python benchmarks/profile_step.py "
+        + " ".join(argv if argv is not None else sys.argv[1:]),
         "thunk_time_s": total / 1e6,
         "us_per_env_step": total / steps,
-        "by_line": [{"line": k, "share": v / total, "us_per_env_step": v / steps} for k, v in by_line.most_common()],
+        "by_line": [
+            {"line": k, "share": v / total, "us_per_env_step": v / steps}
+            for k, v in by_line.most_common()
+        ],
         "by_function": [{"function": k, "share": v / total} for k, v in by_function.most_common()],
-    }  # fmt: skip
-    print(f"{args.what}: {res['us_per_env_step']:.2f} µs of XLA thunks per env step (under the profiler)")
+    }
+    print(
+        f"{args.what}: {res['us_per_env_step']:.2f} µs of XLA thunks per env step (under the profiler)"
+    )
     for row in res["by_line"][: args.top]:
         print(f"  {100 * row['share']:5.1f}%  {row['us_per_env_step']:6.3f} µs  {row['line']}")
     out = pathlib.Path(args.out)
@@ -181,11 +202,15 @@ def plot(res: dict, path: pathlib.Path, top: int) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(15, 0.28 * top + 1.4))
     ax[0].barh([r["line"] for r in lines], [100 * r["share"] for r in lines])
     ax[0].set(xlabel="share of the XLA thunk time (%)", title="by source line (a fusion's root)")
-    ax[1].barh([r["function"] for r in funcs], [100 * r["share"] for r in funcs], color="tab:orange")
+    ax[1].barh(
+        [r["function"] for r in funcs], [100 * r["share"] for r in funcs], color="tab:orange"
+    )
     ax[1].set(xlabel="share of the XLA thunk time (%)", title="by function, inclusive")
     for a in ax:
         a.tick_params(axis="y", labelsize=7)
-    fig.suptitle(f"{res['what']} ({res['follower']}, {res['num_envs']} envs): {res['us_per_env_step']:.1f} µs / env step")
+    fig.suptitle(
+        f"{res['what']} ({res['follower']}, {res['num_envs']} envs): {res['us_per_env_step']:.1f} µs / env step"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

@@ -47,8 +47,14 @@ def train_config(quick: bool):
     from jaxdt.rl import ppo
 
     num_envs = 32 if quick else 256
-    return ppo.PPOConfig(total_timesteps=num_envs * 50 * 4, num_envs=num_envs, num_steps=50, num_minibatches=4,
-                         hidden_sizes=(128, 128), anneal_lr=False)  # fmt: skip
+    return ppo.PPOConfig(
+        total_timesteps=num_envs * 50 * 4,
+        num_envs=num_envs,
+        num_steps=50,
+        num_minibatches=4,
+        hidden_sizes=(128, 128),
+        anneal_lr=False,
+    )
 
 
 def time_training(mesh, quick: bool, updates: int) -> tuple[float, float]:
@@ -66,7 +72,9 @@ def time_training(mesh, quick: bool, updates: int) -> tuple[float, float]:
     runner = train.init(jax.random.PRNGKey(0))
     runner, _ = train.run(runner, updates)  # compile + warm-up
     jax.block_until_ready(runner.train.params)
-    best, cores = env_throughput.best_of(lambda: jax.block_until_ready(train.run(runner, updates)), 2)
+    best, cores = env_throughput.best_of(
+        lambda: jax.block_until_ready(train.run(runner, updates)), 2
+    )
     return updates * cfg.batch_size / best, cores
 
 
@@ -84,7 +92,9 @@ def worker(args) -> None:
     """One process of the 2-process measurement (launched by ``main``)."""
     from jaxdt import parallel
 
-    parallel.initialize(f"127.0.0.1:{args.port}", args.num_processes, args.process_id, heartbeat_timeout_s=60)
+    parallel.initialize(
+        f"127.0.0.1:{args.port}", args.num_processes, args.process_id, heartbeat_timeout_s=60
+    )
     rate, _ = time_training(parallel.make_mesh(), args.quick, args.updates)
     if parallel.is_primary():
         print(json.dumps({"train_steps_per_s": rate}), flush=True)
@@ -94,11 +104,26 @@ def two_processes(quick: bool, updates: int) -> float:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1", "JAX_PLATFORMS": "cpu"}
-    cmd = [sys.executable, __file__, "--worker", "--port", str(port), "--num-processes", "2",
-           "--updates", str(updates)] + (["--quick"] if quick else [])  # fmt: skip
-    procs = [subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, text=True)
-             for i in range(2)]  # fmt: skip
+    env = {
+        **os.environ,
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
+        "JAX_PLATFORMS": "cpu",
+    }
+    cmd = [
+        sys.executable,
+        __file__,
+        "--worker",
+        "--port",
+        str(port),
+        "--num-processes",
+        "2",
+        "--updates",
+        str(updates),
+    ] + (["--quick"] if quick else [])
+    procs = [
+        subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, text=True)
+        for i in range(2)
+    ]
     outs = [p.communicate(timeout=900)[0] for p in procs]
     if any(p.returncode for p in procs):
         raise RuntimeError(f"2-process run failed: {outs}")
@@ -115,34 +140,73 @@ def core_worker(args) -> None:
     n_env, steps = env_size(args.quick)
     env_rate, env_busy = time_env(jax.devices(), n_env, steps)
     train_rate, train_busy = time_training(parallel.make_mesh(), args.quick, args.updates)
-    print(json.dumps({"devices": len(jax.devices()), "cores": sorted(os.sched_getaffinity(0)),
-                      "env": env_rate, "env_cores_busy": env_busy,
-                      "train": train_rate, "train_cores_busy": train_busy}), flush=True)  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "devices": len(jax.devices()),
+                "cores": sorted(os.sched_getaffinity(0)),
+                "env": env_rate,
+                "env_cores_busy": env_busy,
+                "train": train_rate,
+                "train_cores_busy": train_busy,
+            }
+        ),
+        flush=True,
+    )
 
 
 def per_core(quick: bool, updates: int, rounds: int = 2) -> dict:
     """1 device on 1 core vs 2 devices on 2 cores, each a fresh process under ``taskset`` (XLA
     sizes its thread pools from the process's CPU affinity, so the pinned device runs on one
     thread). Alternated ``rounds`` times; the best of each kind is kept (machines are noisy)."""
-    if not hasattr(os, "sched_getaffinity") or {0, 1} - os.sched_getaffinity(0) or not shutil.which("taskset"):
+    if (
+        not hasattr(os, "sched_getaffinity")
+        or {0, 1} - os.sched_getaffinity(0)
+        or not shutil.which("taskset")
+    ):
         return {"skipped": "needs Linux CPU affinity, cores 0 and 1, and taskset"}
     runs: dict[int, list[dict]] = {1: [], 2: []}
     for _ in range(rounds):
         for devices, cores in ((1, "0"), (2, "0,1")):
-            env = {**os.environ, "JAX_PLATFORMS": "cpu",
-                   "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}  # fmt: skip
-            cmd = ["taskset", "-c", cores, sys.executable, __file__, "--core-worker",
-                   "--updates", str(updates)] + (["--quick"] if quick else [])  # fmt: skip
+            env = {
+                **os.environ,
+                "JAX_PLATFORMS": "cpu",
+                "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
+            }
+            cmd = [
+                "taskset",
+                "-c",
+                cores,
+                sys.executable,
+                __file__,
+                "--core-worker",
+                "--updates",
+                str(updates),
+            ] + (["--quick"] if quick else [])
             out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
             if out.returncode:
-                raise RuntimeError(f"per-core worker ({devices} devices on cores {cores}) failed:\n{out.stderr[-2000:]}")
-            runs[devices].append(json.loads([x for x in out.stdout.splitlines() if x.startswith("{")][-1]))
+                raise RuntimeError(
+                    f"per-core worker ({devices} devices on cores {cores}) failed:\n{out.stderr[-2000:]}"
+                )
+            runs[devices].append(
+                json.loads([x for x in out.stdout.splitlines() if x.startswith("{")][-1])
+            )
     best = {d: {k: max(r[k] for r in runs[d]) for k in ("env", "train")} for d in runs}
-    return {"runs": runs, "num_envs": env_size(quick)[0], "train_num_envs": train_config(quick).num_envs,
-            "env": {"one_core_one_device": best[1]["env"], "two_cores_two_devices": best[2]["env"],
-                    "speedup": best[2]["env"] / best[1]["env"]},
-            "train": {"one_core_one_device": best[1]["train"], "two_cores_two_devices": best[2]["train"],
-                      "speedup": best[2]["train"] / best[1]["train"]}}  # fmt: skip
+    return {
+        "runs": runs,
+        "num_envs": env_size(quick)[0],
+        "train_num_envs": train_config(quick).num_envs,
+        "env": {
+            "one_core_one_device": best[1]["env"],
+            "two_cores_two_devices": best[2]["env"],
+            "speedup": best[2]["env"] / best[1]["env"],
+        },
+        "train": {
+            "one_core_one_device": best[1]["train"],
+            "two_cores_two_devices": best[2]["train"],
+            "speedup": best[2]["train"] / best[1]["train"],
+        },
+    }
 
 
 def env_size(quick: bool) -> tuple[int, int]:
@@ -157,8 +221,12 @@ def sweep_vs_separate(quick: bool) -> dict:
     from jaxdt.rl import ppo
 
     powers = [18.0 + 12.0 * i / 15 for i in range(16)]
-    cfg = sweep.SweepConfig(grid={"jamming_power_dbm": powers}, seeds=1, total_timesteps=16 * 50 * (2 if quick else 10),
-                            ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 4, "hidden_sizes": [64, 64]})  # fmt: skip
+    cfg = sweep.SweepConfig(
+        grid={"jamming_power_dbm": powers},
+        seeds=1,
+        total_timesteps=16 * 50 * (2 if quick else 10),
+        ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 4, "hidden_sizes": [64, 64]},
+    )
     t = time.perf_counter()
     res = sweep.run(cfg, log=False)
     t_sweep = time.perf_counter() - t
@@ -170,21 +238,33 @@ def sweep_vs_separate(quick: bool) -> dict:
     t = time.perf_counter()
     for i in range(measured):
         one = jax.tree.map(lambda x, i=i: x[i], params)
-        fn = jax.jit(ppo.make_train(pcfg, env, env.default_params))  # a fresh function: a fresh compile
+        fn = jax.jit(
+            ppo.make_train(pcfg, env, env.default_params)
+        )  # a fresh function: a fresh compile
         jax.block_until_ready(fn(key, one)["metrics"]["episode_return"])
     per_separate = (time.perf_counter() - t) / measured
     # separate runs sharing one compile (params are data): execution only
     fn = jax.jit(ppo.make_train(pcfg, env, env.default_params))
-    jax.block_until_ready(fn(key, jax.tree.map(lambda x: x[0], params))["metrics"]["episode_return"])
+    jax.block_until_ready(
+        fn(key, jax.tree.map(lambda x: x[0], params))["metrics"]["episode_return"]
+    )
     t = time.perf_counter()
     for i in range(16):
-        jax.block_until_ready(fn(key, jax.tree.map(lambda x, i=i: x[i], params))["metrics"]["episode_return"])
+        jax.block_until_ready(
+            fn(key, jax.tree.map(lambda x, i=i: x[i], params))["metrics"]["episode_return"]
+        )
     t_warm = time.perf_counter() - t
-    return {"scenarios": 16, "sweep_s": t_sweep, "sweep_compile_s": res["compile_s"], "sweep_run_s": res["run_s"],
-            "separate_runs_s": 16 * per_separate, "separate_measured": measured,
-            "separate_one_compile_s": t_warm,
-            "speedup_vs_separate": 16 * per_separate / t_sweep,
-            "speedup_vs_one_compile_sequential": t_warm / res["run_s"]}  # fmt: skip
+    return {
+        "scenarios": 16,
+        "sweep_s": t_sweep,
+        "sweep_compile_s": res["compile_s"],
+        "sweep_run_s": res["run_s"],
+        "separate_runs_s": 16 * per_separate,
+        "separate_measured": measured,
+        "separate_one_compile_s": t_warm,
+        "speedup_vs_separate": 16 * per_separate / t_sweep,
+        "speedup_vs_one_compile_sequential": t_warm / res["run_s"],
+    }
 
 
 def main(argv=None):
@@ -214,7 +294,11 @@ def main(argv=None):
         raise SystemExit("needs 2 host devices: XLA_FLAGS=--xla_force_host_platform_device_count=2")
     one, two = parallel.make_mesh(devices[:1]), parallel.make_mesh(devices[:2])
     res: dict = {
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "devices": len(devices)},
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "devices": len(devices),
+        },
         "versions": {"jax": jax.__version__, "jaxdt": jaxdt.__version__},
         "command": "python benchmarks/scaling.py" + (" --quick" if args.quick else ""),
     }
@@ -222,30 +306,58 @@ def main(argv=None):
     # cores busy (CPU time / wall time): one device already keeps most of the 2 cores busy, which
     # bounds what a second device can add: at equal work per core-second, 2 / busy_1 at most.
     (e1, c1), (e2, c2) = time_env(devices[:1], n_env, steps), time_env(devices[:2], n_env, steps)
-    res["env"] = {"num_envs": n_env, "one_device": e1, "two_devices": e2, "speedup": e2 / e1,
-                  "cores_busy": {"one_device": c1, "two_devices": c2}}  # fmt: skip
-    print(f"env stepping ({n_env} envs): {e1:,.0f} -> {e2:,.0f} steps/s on 2 devices ({e2 / e1:.2f}x);"
-          f" cores busy {c1:.2f} -> {c2:.2f}", flush=True)  # fmt: skip
-    (t1, b1), (t2, b2) = time_training(one, args.quick, updates), time_training(two, args.quick, updates)
+    res["env"] = {
+        "num_envs": n_env,
+        "one_device": e1,
+        "two_devices": e2,
+        "speedup": e2 / e1,
+        "cores_busy": {"one_device": c1, "two_devices": c2},
+    }
+    print(
+        f"env stepping ({n_env} envs): {e1:,.0f} -> {e2:,.0f} steps/s on 2 devices ({e2 / e1:.2f}x);"
+        f" cores busy {c1:.2f} -> {c2:.2f}",
+        flush=True,
+    )
+    (t1, b1), (t2, b2) = (
+        time_training(one, args.quick, updates),
+        time_training(two, args.quick, updates),
+    )
     cfg = train_config(args.quick)
-    res["train_devices"] = {"num_envs": cfg.num_envs, "one_device": t1, "two_devices": t2, "speedup": t2 / t1,
-                            "cores_busy": {"one_device": b1, "two_devices": b2}}  # fmt: skip
-    print(f"PPO training ({cfg.num_envs} envs): {t1:,.0f} -> {t2:,.0f} steps/s on 2 devices ({t2 / t1:.2f}x);"
-          f" cores busy {b1:.2f} -> {b2:.2f}", flush=True)  # fmt: skip
+    res["train_devices"] = {
+        "num_envs": cfg.num_envs,
+        "one_device": t1,
+        "two_devices": t2,
+        "speedup": t2 / t1,
+        "cores_busy": {"one_device": b1, "two_devices": b2},
+    }
+    print(
+        f"PPO training ({cfg.num_envs} envs): {t1:,.0f} -> {t2:,.0f} steps/s on 2 devices ({t2 / t1:.2f}x);"
+        f" cores busy {b1:.2f} -> {b2:.2f}",
+        flush=True,
+    )
     p2 = two_processes(args.quick, updates)
     res["train_processes"] = {"one_process": t1, "two_processes": p2, "speedup": p2 / t1}
-    print(f"PPO training, 2 processes x 1 device (gloo): {p2:,.0f} steps/s ({p2 / t1:.2f}x one process)", flush=True)
+    print(
+        f"PPO training, 2 processes x 1 device (gloo): {p2:,.0f} steps/s ({p2 / t1:.2f}x one process)",
+        flush=True,
+    )
     res["per_core"] = pc = per_core(args.quick, updates)
     if "skipped" not in pc:
-        print(f"one device per core (taskset), 1 -> 2: env stepping {pc['env']['one_core_one_device']:,.0f} -> "
-              f"{pc['env']['two_cores_two_devices']:,.0f} ({pc['env']['speedup']:.2f}x); PPO training "
-              f"{pc['train']['one_core_one_device']:,.0f} -> {pc['train']['two_cores_two_devices']:,.0f} "
-              f"({pc['train']['speedup']:.2f}x)", flush=True)  # fmt: skip
+        print(
+            f"one device per core (taskset), 1 -> 2: env stepping {pc['env']['one_core_one_device']:,.0f} -> "
+            f"{pc['env']['two_cores_two_devices']:,.0f} ({pc['env']['speedup']:.2f}x); PPO training "
+            f"{pc['train']['one_core_one_device']:,.0f} -> {pc['train']['two_cores_two_devices']:,.0f} "
+            f"({pc['train']['speedup']:.2f}x)",
+            flush=True,
+        )
     res["sweep"] = sweep_vs_separate(args.quick)
     s = res["sweep"]
-    print(f"16-scenario sweep: {s['sweep_s']:.1f} s vs {s['separate_runs_s']:.1f} s as separate runs "
-          f"({s['speedup_vs_separate']:.1f}x); vs one-compile sequential runs: execution "
-          f"{s['speedup_vs_one_compile_sequential']:.2f}x", flush=True)  # fmt: skip
+    print(
+        f"16-scenario sweep: {s['sweep_s']:.1f} s vs {s['separate_runs_s']:.1f} s as separate runs "
+        f"({s['speedup_vs_separate']:.1f}x); vs one-compile sequential runs: execution "
+        f"{s['speedup_vs_one_compile_sequential']:.2f}x",
+        flush=True,
+    )
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = "scaling_quick" if args.quick else "scaling"
@@ -264,7 +376,11 @@ def plot(res: dict, path: pathlib.Path) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     # first three: 1 and 2 devices (or processes) on the same 2 cores; then one core per device
     labels = ["env\ndevices\n2 cores", "training\ndevices\n2 cores", "training\nprocesses\n2 cores"]
-    speedups = [res["env"]["speedup"], res["train_devices"]["speedup"], res["train_processes"]["speedup"]]
+    speedups = [
+        res["env"]["speedup"],
+        res["train_devices"]["speedup"],
+        res["train_processes"]["speedup"],
+    ]
     colors = ["tab:blue", "tab:orange", "tab:green"]
     if "skipped" not in res.get("per_core", {"skipped": ""}):
         labels += ["env\ndevices\na core each", "training\ndevices\na core each"]
@@ -276,9 +392,11 @@ def plot(res: dict, path: pathlib.Path) -> None:
     ax[0].set(ylabel="speed-up, 1 -> 2", title="scaling on a 2-core machine")
     ax[0].legend()
     s = res["sweep"]
-    ax[1].bar(["16 separate runs", "16 runs, one compile,\none after another", "one sweep"],
-              [s["separate_runs_s"], s["separate_one_compile_s"] + s["sweep_compile_s"], s["sweep_s"]],
-              color=["tab:gray", "tab:blue", "tab:red"])  # fmt: skip
+    ax[1].bar(
+        ["16 separate runs", "16 runs, one compile,\none after another", "one sweep"],
+        [s["separate_runs_s"], s["separate_one_compile_s"] + s["sweep_compile_s"], s["sweep_s"]],
+        color=["tab:gray", "tab:blue", "tab:red"],
+    )
     ax[1].set(ylabel="wall time (s)", title="16-scenario sweep")
     fig.tight_layout()
     fig.savefig(path, dpi=120)

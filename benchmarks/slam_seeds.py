@@ -30,6 +30,7 @@ from jaxdt.slam import algorithm
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results"
 
+# a table: one row per line reads better than one item per line
 SIZES = {
     # the --quick size of the experiments (jaxdt/experiments/convergence.py)
     "quick": dict(rounds=3, deploy_slots=30, twin_timesteps=3200, gp_steps=10, grid_size=16,
@@ -52,7 +53,9 @@ def phases(result) -> dict:
     t = {k: np.asarray(v, float) for k, v in result.timings.items()}
     return {
         "first_round": {k: float(v[0]) for k, v in t.items()},
-        "warm_round": {k: float(v[1:].mean()) if len(v) > 1 else float("nan") for k, v in t.items()},
+        "warm_round": {
+            k: float(v[1:].mean()) if len(v) > 1 else float("nan") for k, v in t.items()
+        },
     }
 
 
@@ -67,7 +70,11 @@ def measure(size: str, seeds: list[int], max_sequential: int) -> dict:
         seq_runs.append({"seed": s, "wall_s": wall, "cores_busy": busy, **phases(res)})
         single = single or res
         print(f"[{size}] sequential seed {s}: {wall:7.1f} s (cores busy {busy:.2f})", flush=True)
-    seq_warm = float(np.mean([r["wall_s"] for r in seq_runs[1:]])) if len(seq_runs) > 1 else seq_runs[0]["wall_s"]
+    seq_warm = (
+        float(np.mean([r["wall_s"] for r in seq_runs[1:]]))
+        if len(seq_runs) > 1
+        else seq_runs[0]["wall_s"]
+    )
     for n in seeds:
         algorithm._CACHE.clear()
         res, wall, busy = timed(lambda n=n: slam.run(cfg, num_seeds=n))
@@ -76,15 +83,22 @@ def measure(size: str, seeds: list[int], max_sequential: int) -> dict:
         seq_total = seq_runs[0]["wall_s"] + (n - 1) * seq_warm
         seq_total_measured = sum(r["wall_s"] for r in seq_runs[:measured])
         row = {
-            "seeds": n, "batched_wall_s": wall, "batched_cores_busy": busy, **phases(res),
+            "seeds": n,
+            "batched_wall_s": wall,
+            "batched_cores_busy": busy,
+            **phases(res),
             "sequential_wall_s": seq_total if n > measured else seq_total_measured,
-            "sequential_measured_seeds": measured, "sequential_extrapolated": n > measured,
-        }  # fmt: skip
+            "sequential_measured_seeds": measured,
+            "sequential_extrapolated": n > measured,
+        }
         row["speedup"] = row["sequential_wall_s"] / wall
         rows.append(row)
-        print(f"[{size}] {n:3d} seeds: batched {wall:7.1f} s (cores busy {busy:.2f}), sequential "
-              f"{row['sequential_wall_s']:7.1f} s{' (extrapolated)' if row['sequential_extrapolated'] else ''} "
-              f"-> {row['speedup']:.2f}x; warm round {row['warm_round']}", flush=True)  # fmt: skip
+        print(
+            f"[{size}] {n:3d} seeds: batched {wall:7.1f} s (cores busy {busy:.2f}), sequential "
+            f"{row['sequential_wall_s']:7.1f} s{' (extrapolated)' if row['sequential_extrapolated'] else ''} "
+            f"-> {row['speedup']:.2f}x; warm round {row['warm_round']}",
+            flush=True,
+        )
     return {"size": size, "config": SIZES[size], "sequential_runs": seq_runs, "rows": rows}
 
 
@@ -95,10 +109,22 @@ def plot(results: list[dict], path: pathlib.Path) -> None:
     axes = fig.subplots(1, len(results), squeeze=False)[0]
     for ax, r in zip(axes, results, strict=True):
         s = [row["seeds"] for row in r["rows"]]
-        ax.plot(s, [row["batched_wall_s"] for row in r["rows"]], "o-", label="batched (one program)")
-        ax.plot(s, [row["sequential_wall_s"] for row in r["rows"]], "s--", label="one seed after another")
-        ax.set(xscale="log", yscale="log", xlabel="seeds", ylabel="wall time, whole run (s)",
-               title=f"DT-SLAM, {r['size']} size, {r['config'].get('rounds')} rounds")  # fmt: skip
+        ax.plot(
+            s, [row["batched_wall_s"] for row in r["rows"]], "o-", label="batched (one program)"
+        )
+        ax.plot(
+            s,
+            [row["sequential_wall_s"] for row in r["rows"]],
+            "s--",
+            label="one seed after another",
+        )
+        ax.set(
+            xscale="log",
+            yscale="log",
+            xlabel="seeds",
+            ylabel="wall time, whole run (s)",
+            title=f"DT-SLAM, {r['size']} size, {r['config'].get('rounds')} rounds",
+        )
         ax.set_xticks(s, [str(x) for x in s])
         ax.legend()
     fig.tight_layout()
@@ -115,10 +141,15 @@ def main():
     sizes = ["quick"] if args.quick else ["quick", "default"]
     res = {
         "command": "python benchmarks/slam_seeds.py" + (" --quick" if args.quick else ""),
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "devices": str(jax.devices())},
-        "jax": jax.__version__, "load_avg_1min": os.getloadavg()[0],
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "devices": str(jax.devices()),
+        },
+        "jax": jax.__version__,
+        "load_avg_1min": os.getloadavg()[0],
         "results": [measure(size, seeds, args.max_sequential) for size in sizes],
-    }  # fmt: skip
+    }
     OUT.mkdir(parents=True, exist_ok=True)
     name = "slam_seeds_quick" if args.quick else "slam_seeds"
     (OUT / f"{name}.json").write_text(json.dumps(res, indent=2))

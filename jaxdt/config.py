@@ -140,6 +140,7 @@ class ScenarioConfig:
         )
 
 
+# a table: one row per line reads better than one item per line
 _PARAM_FLOATS = (
     "area_size", "altitude", "bs_x", "bs_y", "bs_height",
     "gu_power_dbm", "uav_power_dbm", "jamming_power_dbm", "noise_dbm", "bandwidth_hz",

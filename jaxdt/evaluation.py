@@ -190,9 +190,15 @@ def evaluate(
     modes = _as_modes(act)
     length = episode_length_of(env, params, episode_length)
     per = _run(
-        params, actor_params, key,
-        env=env, modes=modes, mask_fn=mask_fn, episodes=int(episodes), length=length,
-    )  # fmt: skip
+        params,
+        actor_params,
+        key,
+        env=env,
+        modes=modes,
+        mask_fn=mask_fn,
+        episodes=int(episodes),
+        length=length,
+    )
     per = jax.tree.map(np.asarray, per)
     out = _summarise(per, axis=0)
     return {"episodes": int(episodes), "episode_length": length, **_floats(out)}
@@ -223,10 +229,16 @@ def evaluate_batch(
     modes = _as_modes(act)
     length = episode_length_of(env, params, episode_length)
     per = _run_batch(
-        params, actor_params, keys,
-        env=env, modes=modes, mask_fn=mask_fn, episodes=int(episodes), length=length,
+        params,
+        actor_params,
+        keys,
+        env=env,
+        modes=modes,
+        mask_fn=mask_fn,
+        episodes=int(episodes),
+        length=length,
         params_axis=params_axis,
-    )  # fmt: skip
+    )
     per = jax.tree.map(np.asarray, per)
     per_seed = jax.tree.map(lambda v: v.mean(axis=1), per)
     out = _floats(_summarise(per_seed, axis=0))

@@ -85,9 +85,7 @@ def rician_power(normals: jax.Array, k_db: jax.Array) -> jax.Array:
     return re * re + im * im
 
 
-def shadowing_db(
-    rx_pos: jax.Array, freqs: jax.Array, coefs: jax.Array
-) -> jax.Array:
+def shadowing_db(rx_pos: jax.Array, freqs: jax.Array, coefs: jax.Array) -> jax.Array:
     """Log-normal shadowing S_q(l) [dB] of GU q's link to a receiver at l (random Fourier features).
 
     rx_pos: [R, 2] receiver positions; freqs: [M, 2] (rad/m); coefs: [Q, 2M] (dB). -> [R, Q].
@@ -113,8 +111,10 @@ def g2u_gain(
     rx_pos: [R, 2]; gu_pos: [Q, 2]; shadow_db, fading: [R, Q].
     """
     d2 = squared_distance(rx_pos, gu_pos, altitude)
-    gain_db = large_scale_gain_db(d2, ref_gain_db, alpha) + shadow_db + linear_to_db(
-        jnp.maximum(fading, 1e-12)
+    gain_db = (
+        large_scale_gain_db(d2, ref_gain_db, alpha)
+        + shadow_db
+        + linear_to_db(jnp.maximum(fading, 1e-12))
     )
     return db_to_linear(gain_db), gain_db
 
@@ -123,10 +123,14 @@ def u2u_gain(
     tx_pos: jax.Array, rx_pos: jax.Array, dz: jax.Array, ref_gain_db: jax.Array, alpha: jax.Array
 ) -> jax.Array:
     """LoS air-to-air (and air-to-BS) power gain omega_0 d^-alpha. tx: [A, 2], rx: [B, 2] -> [A, B]."""
-    return db_to_linear(large_scale_gain_db(squared_distance(tx_pos, rx_pos, dz), ref_gain_db, alpha))
+    return db_to_linear(
+        large_scale_gain_db(squared_distance(tx_pos, rx_pos, dz), ref_gain_db, alpha)
+    )
 
 
-def rate_mbps(signal: jax.Array, noise_plus_interference: jax.Array, bandwidth_hz: jax.Array) -> jax.Array:
+def rate_mbps(
+    signal: jax.Array, noise_plus_interference: jax.Array, bandwidth_hz: jax.Array
+) -> jax.Array:
     """B log2(1 + SINR) in Mbit/s; the paper's log(.) is read as Shannon's log2 [I-1]."""
     # log1p / ln 2 rather than log2(1 + .): XLA's CPU backend has no fused log2 (its YNN
     # fusions split it into a pass of its own), so log1p keeps the candidates' evaluation fused
@@ -335,5 +339,7 @@ def follower_penalty(ea_pos, uav_pos, speeding, d_min, mu1, mu2, mask=None) -> j
     """
     d = uav_pos - ea_pos[None, :]
     near = jnp.sum(d * d, axis=-1) < d_min * d_min  # [Z]
-    close = jnp.sum(near if mask is None else near & (mask > 0))  # mask [Z]: padded UAVs never count
+    close = jnp.sum(
+        near if mask is None else near & (mask > 0)
+    )  # mask [Z]: padded UAVs never count
     return mu1 * close + mu2 * speeding

@@ -18,9 +18,13 @@ def normal(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     return jax.random.normal(key, (math.prod(shape),)).reshape(shape)
 
 
-def uniform(key: jax.Array, shape: tuple[int, ...], minval=0.0, maxval=1.0, dtype=None) -> jax.Array:
+def uniform(
+    key: jax.Array, shape: tuple[int, ...], minval=0.0, maxval=1.0, dtype=None
+) -> jax.Array:
     kw = {} if dtype is None else {"dtype": dtype}
-    return jax.random.uniform(key, (math.prod(shape),), minval=minval, maxval=maxval, **kw).reshape(shape)
+    return jax.random.uniform(key, (math.prod(shape),), minval=minval, maxval=maxval, **kw).reshape(
+        shape
+    )
 
 
 def pair_normals(key: jax.Array, rows: jax.Array, num_cols: int) -> tuple[jax.Array, jax.Array]:
@@ -42,7 +46,9 @@ def pair_normals(key: jax.Array, rows: jax.Array, num_cols: int) -> tuple[jax.Ar
     pair_key = jax.random.bits(key, (2,), jnp.uint32)  # any PRNG impl -> a threefry key pair
     num_rows = rows.shape[0]
     r = jnp.broadcast_to(rows.astype(jnp.uint32)[:, None], (num_rows, num_cols)).reshape(-1)
-    c = jnp.broadcast_to(jnp.arange(num_cols, dtype=jnp.uint32)[None, :], (num_rows, num_cols)).reshape(-1)
+    c = jnp.broadcast_to(
+        jnp.arange(num_cols, dtype=jnp.uint32)[None, :], (num_rows, num_cols)
+    ).reshape(-1)
     words = jex_random.threefry_2x32(pair_key, jnp.concatenate([r, c]))  # [2 R C]: word 0s, word 1s
     # the top 23 bits as (m + 1/2) 2^-23: uniform on (0, 1), never 0 or 1, exact in float32
     u = ((words >> 9).astype(jnp.int32).astype(jnp.float32) + 0.5) * (2.0**-23)

@@ -58,7 +58,9 @@ def real_slot(env, params, act: Callable, actor_params, state, key):
     return after, new, out, extras, action, exo
 
 
-def scan_slots(env, params, act: Callable, actor_params, state, key, slots: int, record, carry=None):
+def scan_slots(
+    env, params, act: Callable, actor_params, state, key, slots: int, record, carry=None
+):
     """Deploy for ``slots`` slots (a ``lax.scan`` of ``real_slot``; traceable, vmappable).
 
     record(carry, state_before, (after, new, out, extras, action, exo)) -> (carry, per-slot
@@ -108,13 +110,18 @@ def deploy_traces(env, params, act: Callable, actor_params, key, slots: int) -> 
     def run(actor_params, key):
         _, state = env.reset(key, params)
         _, _, traces = scan_slots(
-            env, params, act, actor_params, state, jax.random.fold_in(key, 1), slots, trace_record(params)
+            env,
+            params,
+            act,
+            actor_params,
+            state,
+            jax.random.fold_in(key, 1),
+            slots,
+            trace_record(params),
         )
         return traces
 
     return jax.tree.map(np.asarray, jax.jit(run)(actor_params, key))
-
-
 
 
 def deploy_traces_batch(env, params, act: Callable, actor_params, keys, slots: int) -> dict:
@@ -124,11 +131,25 @@ def deploy_traces_batch(env, params, act: Callable, actor_params, keys, slots: i
     def run(params, actor_params, key):
         _, state = env.reset(key, params)
         _, _, traces = scan_slots(
-            env, params, act, actor_params, state, jax.random.fold_in(key, 1), slots, trace_record(params)
+            env,
+            params,
+            act,
+            actor_params,
+            state,
+            jax.random.fold_in(key, 1),
+            slots,
+            trace_record(params),
         )
         return traces
 
     return jax.tree.map(np.asarray, jax.jit(jax.vmap(run))(params, actor_params, keys))
 
 
-__all__ = ["PolicyAct", "deploy_traces", "deploy_traces_batch", "real_slot", "scan_slots", "trace_record"]
+__all__ = [
+    "PolicyAct",
+    "deploy_traces",
+    "deploy_traces_batch",
+    "real_slot",
+    "scan_slots",
+    "trace_record",
+]

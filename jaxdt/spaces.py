@@ -50,7 +50,9 @@ class MultiDiscrete(Space):
     def __init__(self, nvec, dtype=jnp.int32):
         self.nvec = np.asarray(nvec, dtype=np.int32)
         if self.nvec.size == 0 or (self.nvec < 1).any():
-            raise ValueError(f"MultiDiscrete: every entry of nvec={self.nvec.tolist()} must be >= 1")
+            raise ValueError(
+                f"MultiDiscrete: every entry of nvec={self.nvec.tolist()} must be >= 1"
+            )
         self.shape, self.dtype = self.nvec.shape, dtype
 
     def __repr__(self) -> str:

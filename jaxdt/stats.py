@@ -23,6 +23,7 @@ from scipy import optimize
 from scipy import stats as sps
 
 VERDICTS = ("reproduced", "contradicted", "undecided")
+# a table: one row per line reads better than one item per line
 CLAIM_KEYS = (
     "claim", "a", "b", "metric", "diff_mean", "diff_ci95", "p_value", "n", "verdict",
     "min_detectable_effect",
@@ -167,9 +168,13 @@ def paired(
     if n < 2:
         mean = float(d.mean()) if n else math.nan
         return {
-            **out, "diff_mean": mean, "diff_ci95": None, "p_value": None, "verdict": "undecided",
+            **out,
+            "diff_mean": mean,
+            "diff_ci95": None,
+            "p_value": None,
+            "verdict": "undecided",
             "min_detectable_effect": None,
-        }  # fmt: skip
+        }
     mean = float(d.mean())
     sd = float(d.std(ddof=1))
     half = t_quantile(1.0 - alpha / 2.0, n - 1) * sd / math.sqrt(n)
@@ -185,6 +190,10 @@ def paired(
     else:
         verdict = "undecided"
     return {
-        **out, "diff_mean": mean, "diff_ci95": float(half), "p_value": p, "verdict": verdict,
+        **out,
+        "diff_mean": mean,
+        "diff_ci95": float(half),
+        "p_value": p,
+        "verdict": verdict,
         "min_detectable_effect": min_detectable_effect(n, sd, alpha),
-    }  # fmt: skip
+    }

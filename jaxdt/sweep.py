@@ -59,22 +59,38 @@ class SweepConfig:
         def check(name, ok, expected):
             validation.check("SweepConfig", name, getattr(self, name), ok, expected)
 
-        check("grid", isinstance(self.grid, dict) and len(self.grid) > 0, "a non-empty dict field -> list of values")
+        check(
+            "grid",
+            isinstance(self.grid, dict) and len(self.grid) > 0,
+            "a non-empty dict field -> list of values",
+        )
         fields_ = {f.name for f in dataclasses.fields(jaxdt.ScenarioConfig)}
         for name, values in self.grid.items():
             if name not in fields_:
-                raise ValueError(f"SweepConfig.grid: {name!r} is not a ScenarioConfig field; valid: {sorted(fields_)}")
+                raise ValueError(
+                    f"SweepConfig.grid: {name!r} is not a ScenarioConfig field; valid: {sorted(fields_)}"
+                )
             if name in STATIC_FIELDS and name not in PADDED:
                 raise ValueError(
                     f"SweepConfig.grid: {name!r} fixes array shapes or code paths and cannot be swept in one "
                     f"compile (sweepable by padding: {list(PADDED)}); run one sweep per value instead"
                 )
             if not isinstance(values, (list, tuple)) or len(values) == 0:
-                raise ValueError(f"SweepConfig.grid[{name!r}]={values!r} must be a non-empty list of values")
+                raise ValueError(
+                    f"SweepConfig.grid[{name!r}]={values!r} must be a non-empty list of values"
+                )
         check("seeds", isinstance(self.seeds, int) and self.seeds >= 1, "an integer >= 1")
-        check("total_timesteps", isinstance(self.total_timesteps, int) and self.total_timesteps >= 1, "an integer >= 1")
+        check(
+            "total_timesteps",
+            isinstance(self.total_timesteps, int) and self.total_timesteps >= 1,
+            "an integer >= 1",
+        )
         check("final_fraction", 0.0 < self.final_fraction <= 1.0, "in (0, 1]")
-        check("deploy_slots", isinstance(self.deploy_slots, int) and self.deploy_slots >= 0, "an integer >= 0")
+        check(
+            "deploy_slots",
+            isinstance(self.deploy_slots, int) and self.deploy_slots >= 0,
+            "an integer >= 0",
+        )
         check("ppo", isinstance(self.ppo, dict), "a dict of PPOConfig overrides")
         check("scenario", isinstance(self.scenario, dict), "a dict of ScenarioConfig overrides")
         for point in self.points():  # every scenario of the grid is validated now
@@ -85,15 +101,30 @@ class SweepConfig:
 
     def points(self) -> list[dict]:
         names = list(self.grid)
-        return [dict(zip(names, combo)) for combo in itertools.product(*(self.grid[n] for n in names))]
+        return [
+            dict(zip(names, combo)) for combo in itertools.product(*(self.grid[n] for n in names))
+        ]
 
     def ppo_config(self) -> ppo.PPOConfig:
-        base = dict(num_envs=16, num_steps=50, num_minibatches=4, gamma=0.95, actor_lr=3e-4, critic_lr=1e-3,
-                    ent_coef=0.003, reward_scale=0.2, hidden_sizes=(64, 64), anneal_lr=False)  # fmt: skip
+        base = dict(
+            num_envs=16,
+            num_steps=50,
+            num_minibatches=4,
+            gamma=0.95,
+            actor_lr=3e-4,
+            critic_lr=1e-3,
+            ent_coef=0.003,
+            reward_scale=0.2,
+            hidden_sizes=(64, 64),
+            anneal_lr=False,
+        )
         cfg = {**base, **{k: tuple(v) if isinstance(v, list) else v for k, v in self.ppo.items()}}
         batch = cfg["num_envs"] * cfg["num_steps"]
-        return ppo.PPOConfig(total_timesteps=max(batch, self.total_timesteps // batch * batch),
-                             log_info_keys=METRICS, **cfg)  # fmt: skip
+        return ppo.PPOConfig(
+            total_timesteps=max(batch, self.total_timesteps // batch * batch),
+            log_info_keys=METRICS,
+            **cfg,
+        )
 
 
 def padded_params(env: SecureUAV, scenario: jaxdt.ScenarioConfig):
@@ -102,11 +133,15 @@ def padded_params(env: SecureUAV, scenario: jaxdt.ScenarioConfig):
     an unpadded env of that size: every draw is prefix-consistent), the rest masked out."""
     for name in PADDED:
         if getattr(scenario, name) > getattr(env.cfg, name):
-            raise ValueError(f"{name}={getattr(scenario, name)} exceeds the sweep's capacity {getattr(env.cfg, name)}")
+            raise ValueError(
+                f"{name}={getattr(scenario, name)} exceeds the sweep's capacity {getattr(env.cfg, name)}"
+            )
     params = env.make_params(scenario.replace(num_gus=env.cfg.num_gus, num_uavs=env.cfg.num_uavs))
     mask = lambda n, cap: (jnp.arange(cap) < n).astype(jnp.float32)  # noqa: E731
-    return params.replace(gu_mask=mask(scenario.num_gus, env.cfg.num_gus),
-                          uav_mask=mask(scenario.num_uavs, env.cfg.num_uavs))  # fmt: skip
+    return params.replace(
+        gu_mask=mask(scenario.num_gus, env.cfg.num_gus),
+        uav_mask=mask(scenario.num_uavs, env.cfg.num_uavs),
+    )
 
 
 def build(cfg: SweepConfig):
@@ -139,7 +174,9 @@ def make_deploy(cfg: SweepConfig, env: SecureUAV):
             return (obs, state), {m: info[m] for m in METRICS}
 
         k_reset, k_run = jax.random.split(key)
-        traces = jax.lax.scan(slot, env.reset(k_reset, params), jax.random.split(k_run, cfg.deploy_slots))[1]
+        traces = jax.lax.scan(
+            slot, env.reset(k_reset, params), jax.random.split(k_run, cfg.deploy_slots)
+        )[1]
         return jax.tree.map(jnp.mean, traces)
 
     return deploy
@@ -166,15 +203,20 @@ def run(cfg: SweepConfig, mesh=None, log: bool = True) -> dict[str, Any]:
     width = runs if mesh is None else math.ceil(runs / mesh.size) * mesh.size
     run_idx = np.minimum(np.arange(width), runs - 1)  # padding repeats the last run
     scen_idx, seed_idx = run_idx // n, run_idx % n
-    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i))(jnp.asarray(seed_idx))
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i))(
+        jnp.asarray(seed_idx)
+    )
     batch_params = jax.tree.map(lambda x: x[scen_idx], params)
     if mesh is not None:
         keys, batch_params = jax.device_put((keys, batch_params), parallel.batch_sharding(mesh))
     train = jax.jit(jax.vmap(make_train(cfg, env), in_axes=(0, 0)))
     if log:
         where = "1 device" if mesh is None else f"{mesh.size} devices"
-        print(f"[sweep] {s} scenarios x {n} seeds = {runs} runs of {pcfg.num_updates * pcfg.batch_size} "
-              f"steps in one program on {where}", flush=True)  # fmt: skip
+        print(
+            f"[sweep] {s} scenarios x {n} seeds = {runs} runs of {pcfg.num_updates * pcfg.batch_size} "
+            f"steps in one program on {where}",
+            flush=True,
+        )
     t0 = time.perf_counter()
     compiled = train.lower(keys, batch_params).compile()
     t1 = time.perf_counter()
@@ -182,26 +224,44 @@ def run(cfg: SweepConfig, mesh=None, log: bool = True) -> dict[str, Any]:
     metrics = parallel.to_host(out["metrics"])
     t2 = time.perf_counter()
     tail = max(1, int(round(cfg.final_fraction * pcfg.num_updates)))
-    result: dict[str, Any] = {"points": points, "grid": cfg.grid, "seeds": n, "compile_s": t1 - t0, "run_s": t2 - t1,
-                              "env_steps": runs * pcfg.num_updates * pcfg.batch_size}  # fmt: skip
+    result: dict[str, Any] = {
+        "points": points,
+        "grid": cfg.grid,
+        "seeds": n,
+        "compile_s": t1 - t0,
+        "run_s": t2 - t1,
+        "env_steps": runs * pcfg.num_updates * pcfg.batch_size,
+    }
     for m in METRICS + ("episode_return",):
         final = np.asarray(metrics[m])[:runs, -tail:].mean(axis=1).reshape(s, n)  # [S, seeds]
         if not np.all(np.isfinite(final)):
             raise FloatingPointError(f"sweep metric {m} is not finite for some runs: {final}")
         result[m] = _stats(final)
-    result["curves"] = {m: np.asarray(metrics[m])[:runs].reshape(s, n, -1).mean(axis=1).tolist() for m in METRICS}
+    result["curves"] = {
+        m: np.asarray(metrics[m])[:runs].reshape(s, n, -1).mean(axis=1).tolist() for m in METRICS
+    }
     if cfg.deploy_slots:
         keys_dep = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)  # not a key the training used
         actors = out["train_state"].params["actor"]
-        deployed = parallel.to_host(jax.jit(jax.vmap(make_deploy(cfg, env)))(keys_dep, actors, batch_params))
-        result["deployed"] = {m: _stats(np.asarray(deployed[m])[:runs].reshape(s, n)) for m in METRICS}
+        deployed = parallel.to_host(
+            jax.jit(jax.vmap(make_deploy(cfg, env)))(keys_dep, actors, batch_params)
+        )
+        result["deployed"] = {
+            m: _stats(np.asarray(deployed[m])[:runs].reshape(s, n)) for m in METRICS
+        }
         result["deployed"]["slots"] = cfg.deploy_slots
     if log:
         for i, p in enumerate(points):
-            print(f"[sweep] {p}: secure throughput {result['secure_throughput']['mean'][i]:.3f} "
-                  f"± {result['secure_throughput']['ci95'][i]:.3f}", flush=True)  # fmt: skip
-        print(f"[sweep] compile {t1 - t0:.1f} s, run {t2 - t1:.1f} s "
-              f"({result['env_steps'] / (t2 - t1):,.0f} env steps/s incl. updates)", flush=True)  # fmt: skip
+            print(
+                f"[sweep] {p}: secure throughput {result['secure_throughput']['mean'][i]:.3f} "
+                f"± {result['secure_throughput']['ci95'][i]:.3f}",
+                flush=True,
+            )
+        print(
+            f"[sweep] compile {t1 - t0:.1f} s, run {t2 - t1:.1f} s "
+            f"({result['env_steps'] / (t2 - t1):,.0f} env steps/s incl. updates)",
+            flush=True,
+        )
     return result
 
 

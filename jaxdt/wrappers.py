@@ -62,9 +62,7 @@ from jaxdt import spaces
 
 __all__ = ["GymnasiumEnv", "flat_layout", "register_gymnasium", "to_gymnasium_space"]  # noqa: F822 (module __getattr__)
 
-_INSTALL_HINT = (
-    "jaxdt.wrappers.GymnasiumEnv needs gymnasium, which jaxdt does not install: pip install gymnasium"
-)
+_INSTALL_HINT = "jaxdt.wrappers.GymnasiumEnv needs gymnasium, which jaxdt does not install: pip install gymnasium"
 
 
 def _gymnasium():
@@ -107,10 +105,14 @@ def flat_layout(space: spaces.Space) -> tuple:
             low = np.broadcast_to(np.asarray(sub.low, np.float64), shape).reshape(size)
             high = np.broadcast_to(np.asarray(sub.high, np.float64), shape).reshape(size)
             if not (np.isfinite(low).all() and np.isfinite(high).all()):
-                raise ValueError(f"flatten=True needs finite Box bounds; component {key!r} is unbounded")
+                raise ValueError(
+                    f"flatten=True needs finite Box bounds; component {key!r} is unbounded"
+                )
             layout.append((key, "box", shape, tuple(low.tolist()), tuple(high.tolist())))
         elif isinstance(sub, spaces.MultiDiscrete):
-            layout.append((key, "cat", shape, tuple(int(n) for n in np.asarray(sub.nvec).reshape(size)), None))
+            layout.append(
+                (key, "cat", shape, tuple(int(n) for n in np.asarray(sub.nvec).reshape(size)), None)
+            )
         elif isinstance(sub, spaces.Discrete):
             layout.append((key, "cat", (), (sub.n,), None))
         else:
@@ -159,7 +161,9 @@ def _jax_step(env, layout, flat, key, state, action, params):
     done = jnp.logical_or(terminated, truncated)
     if "final_observation" in info:
         obs = jnp.where(done, info["final_observation"], obs)
-    scalars = {k: v for k, v in info.items() if k not in ("final_observation", "terminated", "truncated")}
+    scalars = {
+        k: v for k, v in info.items() if k not in ("final_observation", "terminated", "truncated")
+    }
     scalars = {k: v for k, v in scalars.items() if jnp.ndim(v) == 0}
     return obs, state, reward, terminated, truncated, scalars
 
@@ -178,8 +182,14 @@ def _gymnasium_env_class():
 
         metadata = {"render_modes": []}
 
-        def __init__(self, name_or_env: Any = "SecureUAV-v0", seed: int = 0, flatten: bool = False,
-                     params: Any = None, **overrides: Any):  # fmt: skip
+        def __init__(
+            self,
+            name_or_env: Any = "SecureUAV-v0",
+            seed: int = 0,
+            flatten: bool = False,
+            params: Any = None,
+            **overrides: Any,
+        ):
             import jaxdt
 
             if isinstance(name_or_env, str):
@@ -219,7 +229,9 @@ def _gymnasium_env_class():
 
         def decode_flat(self, vector) -> Any:
             """The JAX action (dict of numpy arrays) a flat vector in [-1, 1]^n decodes to."""
-            return jax.tree.map(np.asarray, decode_flat_jax(self.layout, np.asarray(vector, np.float32)))
+            return jax.tree.map(
+                np.asarray, decode_flat_jax(self.layout, np.asarray(vector, np.float32))
+            )
 
         def reset(self, *, seed: int | None = None, options: dict | None = None):
             super().reset(seed=seed)
@@ -232,13 +244,23 @@ def _gymnasium_env_class():
             if self._state is None:
                 raise RuntimeError("call reset() before step()")
             if self.flatten:
-                action = jnp.asarray(np.asarray(action, np.float32).reshape(self.action_space.shape))
+                action = jnp.asarray(
+                    np.asarray(action, np.float32).reshape(self.action_space.shape)
+                )
             else:
                 action = cast_action(self.layout, action)
             obs, self._state, reward, terminated, truncated, info = _jax_step(
-                self.jax_env, self.layout, self.flatten, self._next_key(), self._state, action, self.params
+                self.jax_env,
+                self.layout,
+                self.flatten,
+                self._next_key(),
+                self._state,
+                action,
+                self.params,
             )
-            obs, reward, terminated, truncated, info = jax.device_get((obs, reward, terminated, truncated, info))
+            obs, reward, terminated, truncated, info = jax.device_get(
+                (obs, reward, terminated, truncated, info)
+            )
             return (
                 np.asarray(obs, np.float32),
                 float(reward),
@@ -280,7 +302,9 @@ def register_gymnasium() -> list[str]:
     for name in jaxdt.registered():
         env_id = f"{NAMESPACE}/{name}"
         if env_id not in gym.registry:
-            gym.register(env_id, entry_point=f"{__name__}:GymnasiumEnv", kwargs={"name_or_env": name})
+            gym.register(
+                env_id, entry_point=f"{__name__}:GymnasiumEnv", kwargs={"name_or_env": name}
+            )
         ids.append(env_id)
     return ids
 

@@ -27,8 +27,9 @@ def ids(z_ids):
 
 
 def put(buf, pos, time, z_ids, delta=1.0, window=100, mask=(True, True, True)):
-    return fb.insert(buf, jnp.asarray(pos, jnp.float32), time, ids(z_ids), delta, window,
-                     jnp.asarray(mask))
+    return fb.insert(
+        buf, jnp.asarray(pos, jnp.float32), time, ids(z_ids), delta, window, jnp.asarray(mask)
+    )
 
 
 def only(z):
@@ -38,8 +39,13 @@ def only(z):
 def stored(buf):
     """The valid samples as a sorted list of (id, time, uav, x, y)."""
     v = np.asarray(buf.valid)
-    rows = zip(np.asarray(buf.payload["id"])[v], np.asarray(buf.time)[v], np.asarray(buf.uav)[v],
-               *np.asarray(buf.pos)[v].T, strict=True)
+    rows = zip(
+        np.asarray(buf.payload["id"])[v],
+        np.asarray(buf.time)[v],
+        np.asarray(buf.uav)[v],
+        *np.asarray(buf.pos)[v].T,
+        strict=True,
+    )
     return sorted((float(i), int(t), int(u), float(x), float(y)) for i, t, u, x, y in rows)
 
 
@@ -56,8 +62,9 @@ def ref_insert(store, pos, time, z_ids, delta, window, mask, capacity=C):
         if not mask[z]:
             continue
         p = pos[z]
-        store = [s for s in store
-                 if (s["pos"][0] - p[0]) ** 2 + (s["pos"][1] - p[1]) ** 2 > delta**2]
+        store = [
+            s for s in store if (s["pos"][0] - p[0]) ** 2 + (s["pos"][1] - p[1]) ** 2 > delta**2
+        ]
         if len(store) == capacity:
             # oldest: smallest time, then earliest insertion (= list position)
             del store[min(range(len(store)), key=lambda i: (store[i]["time"], i))]
@@ -130,15 +137,23 @@ def test_full_buffer_evicts_oldest():
     buf = empty()
     # slots 0..3, two reports each at distinct places: 8 samples fill C = 8
     for t in range(4):
-        buf = put(buf, [[t, 0], [t, 10], [0, 0]], t, [10 * t, 10 * t + 1, 0],
-                  delta=0.1, mask=(True, True, False))
+        buf = put(
+            buf,
+            [[t, 0], [t, 10], [0, 0]],
+            t,
+            [10 * t, 10 * t + 1, 0],
+            delta=0.1,
+            mask=(True, True, False),
+        )
     assert int(fb.count(buf)) == C
     assert int(buf.payload["id"][fb.oldest(buf)]) == 0
     # full: the next sample evicts the oldest of slot 0, ties -> earliest inserted (UAV 0)
     buf = put(buf, [[50, 50], [0, 0], [0, 0]], 4, [40, 0, 0], delta=0.1, mask=only(0))
     assert ids_of(buf) == [1, 10, 11, 20, 21, 30, 31, 40]
     assert int(buf.payload["id"][fb.newest(buf)]) == 40
-    buf = put(buf, [[60, 50], [70, 50], [0, 0]], 5, [50, 51, 0], delta=0.1, mask=(True, True, False))
+    buf = put(
+        buf, [[60, 50], [70, 50], [0, 0]], 5, [50, 51, 0], delta=0.1, mask=(True, True, False)
+    )
     assert ids_of(buf) == [11, 20, 21, 30, 31, 40, 50, 51]
     # a replacement frees a slot: nothing old is evicted
     buf = put(buf, [[2, 0], [0, 0], [0, 0]], 6, [60, 0, 0], delta=0.1, mask=only(0))
@@ -182,8 +197,15 @@ def test_recompilation_guard_over_fill_levels():
     counts = set()
     for t in range(30):
         pos = jnp.asarray(rng.integers(0, 5, (Z, 2)), jnp.float32)
-        buf = fn(buf, pos, t, ids(rng.random(Z)), rng.choice([0.0, 1.0, 2.0]),
-                 int(rng.integers(1, 6)), jnp.asarray(rng.random(Z) < 0.7))
+        buf = fn(
+            buf,
+            pos,
+            t,
+            ids(rng.random(Z)),
+            rng.choice([0.0, 1.0, 2.0]),
+            int(rng.integers(1, 6)),
+            jnp.asarray(rng.random(Z) < 0.7),
+        )
         counts.add(int(fb.count(buf)))
     assert len(counts) > 3  # it did run through several fill levels
 
@@ -196,8 +218,9 @@ def test_channel_sample_payload():
     uav = jnp.asarray([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]])
     for t in range(3):
         gains = jnp.asarray(rng.normal(-80, 5, (q, Z)), jnp.float32)
-        sample = fb.ChannelSample.from_slot(gains, jnp.ones((q, Z)) * t, jnp.array([t, 0.0]),
-                                            uav + t, jnp.array([t + 1.0, 0.0]))
+        sample = fb.ChannelSample.from_slot(
+            gains, jnp.ones((q, Z)) * t, jnp.array([t, 0.0]), uav + t, jnp.array([t + 1.0, 0.0])
+        )
         chex.assert_shape([sample.gains_db, sample.collected], (Z, q))
         chex.assert_shape(sample.uav_positions, (Z, Z, 2))
         buf = fb.insert(buf, uav + 30 * t, t, sample, 10.0, 10)
@@ -224,8 +247,9 @@ def test_vmap_over_a_batch_of_buffers():
     for t in range(6):
         z_ids = jnp.asarray(100 * t + 10 * np.arange(batch)[:, None] + np.arange(Z), jnp.float32)
         bufs = vinsert(bufs, pos[t], t, ids(z_ids), delta, 4, None)
-        single = [fb.insert(b, pos[t, i], t, ids(z_ids[i]), delta[i], 4) for i, b in
-                  enumerate(single)]
+        single = [
+            fb.insert(b, pos[t, i], t, ids(z_ids[i]), delta[i], 4) for i, b in enumerate(single)
+        ]
     np.testing.assert_array_equal(fb.count(bufs), [int(fb.count(b)) for b in single])
     for i, b in enumerate(single):
         assert stored(jax.tree.map(lambda x, i=i: x[i], bufs)) == stored(b)

@@ -41,6 +41,7 @@ LEVELS = {
     "ppo.": sorted(f.name for f in dataclasses.fields(ppo.PPOConfig)),
 }
 # numeric fields whose allowed range starts at >= 0, so any negative value is bad
+# a table: one row per line reads better than one item per line
 POSITIVE_INTS = {
     "": ["rounds", "deploy_slots", "twin_timesteps", "buffer_capacity", "window", "gp_steps",
          "grid_size", "motion_capacity"],
@@ -48,6 +49,7 @@ POSITIVE_INTS = {
                   "shadow_features", "num_hotspots"],
     "ppo.": ["num_envs", "num_steps", "num_epochs", "num_minibatches"],
 }  # fmt: skip
+# a table: one row per line reads better than one item per line
 NONNEGATIVE_FLOATS = {
     "": ["kappa", "delta_min", "demand_forget"],
     "scenario.": ["area_size", "altitude", "v_max", "t_fly", "packet_mbit", "uav_buffer_mbit",

@@ -17,6 +17,7 @@ import time
 
 import pytest
 
+# a table: one row per line reads better than one item per line
 TINY = [
     "rounds=2", "deploy_slots=20", "twin_timesteps=1600", "gp_steps=5", "grid_size=12",
     "buffer_capacity=256", "motion_capacity=32", "ppo.num_envs=16", "ppo.num_steps=50",
@@ -46,8 +47,18 @@ def _launch(num: int, port: int, args: list[str], log_dir) -> list[subprocess.Po
     procs = []
     for i in range(num):
         log = open(log_dir / f"p{i}.log", "w")
-        cmd = _train_cmd(*args, "--distributed", "--coordinator", f"127.0.0.1:{port}",
-                         "--num-processes", str(num), "--process-id", str(i), "--heartbeat-timeout", "10")  # fmt: skip
+        cmd = _train_cmd(
+            *args,
+            "--distributed",
+            "--coordinator",
+            f"127.0.0.1:{port}",
+            "--num-processes",
+            str(num),
+            "--process-id",
+            str(i),
+            "--heartbeat-timeout",
+            "10",
+        )
         procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=_env()))
     return procs
 
@@ -79,21 +90,37 @@ def test_two_processes_equal_one_and_resume(tmp_path):
     # the 1-process reference runs alongside the first distributed launch (its peers spend much
     # of their time waiting on each other)
     single_log = open(tmp_path / "single.log", "w")
-    single = subprocess.Popen(_train_cmd(*sum([["--set", s] for s in TINY], []), "--out", str(tmp_path),
-                                         "--name", "single"),
-                              env=_env(), stdout=single_log, stderr=subprocess.STDOUT)  # fmt: skip
+    single = subprocess.Popen(
+        _train_cmd(
+            *sum([["--set", s] for s in TINY], []), "--out", str(tmp_path), "--name", "single"
+        ),
+        env=_env(),
+        stdout=single_log,
+        stderr=subprocess.STDOUT,
+    )
     # the same run on 2 processes, stopped after round 1 ...
-    first = sum([["--set", s] for s in TINY], []) + ["--set", "rounds=1", "--out", str(tmp_path), "--name", "dist"]
+    first = sum([["--set", s] for s in TINY], []) + [
+        "--set",
+        "rounds=1",
+        "--out",
+        str(tmp_path),
+        "--name",
+        "dist",
+    ]
     logs = tmp_path / "logs1"
     logs.mkdir()
-    assert _wait(_launch(2, _port(), first, logs), 400) == [0, 0], (logs / "p0.log").read_text()[-3000:]
+    assert _wait(_launch(2, _port(), first, logs), 400) == [0, 0], (logs / "p0.log").read_text()[
+        -3000:
+    ]
     assert _wait([single], 400) == [0], (tmp_path / "single.log").read_text()[-3000:]
     (ref,) = _checksums((tmp_path / "single.log").read_text())
     # ... then resumed on 2 processes for round 2
     logs = tmp_path / "logs2"
     logs.mkdir()
     again = ["--resume", str(tmp_path / "dist"), "--set", "rounds=2"]
-    assert _wait(_launch(2, _port(), again, logs), 400) == [0, 0], (logs / "p0.log").read_text()[-3000:]
+    assert _wait(_launch(2, _port(), again, logs), 400) == [0, 0], (logs / "p0.log").read_text()[
+        -3000:
+    ]
     sums = [_checksums((logs / f"p{i}.log").read_text())[0] for i in range(2)]
     assert sums[0] == sums[1], f"processes ended with different parameters: {sums}"
     assert sums[0] == pytest.approx(ref, rel=1e-5), (sums, ref)

@@ -27,7 +27,9 @@ def count_traces():
         TRACES["fit"] += 1
         return dnn._fit(*args, **kwargs)
 
-    dnn._fit_jit = jax.jit(fit_body, static_argnames=("num_steps", "hidden", "ensemble", "batch_size"))
+    dnn._fit_jit = jax.jit(
+        fit_body, static_argnames=("num_steps", "hidden", "ensemble", "batch_size")
+    )
     yield
     dnn._fit_jit = original
 
@@ -82,13 +84,19 @@ def test_padded_rows_have_zero_weight(data, fits):
     model = fits["unpadded"]
     # the same parameters score exactly the same loss on the padded and the unpadded buffer
     np.testing.assert_allclose(
-        dnn.loss(model, d["X_pad"], d["y_pad"], d["valid"]), dnn.loss(model, d["X"], d["y"]), rtol=1e-6
+        dnn.loss(model, d["X_pad"], d["y_pad"], d["valid"]),
+        dnn.loss(model, d["X"], d["y"]),
+        rtol=1e-6,
     )
     # same key: the same initialisation, so the same first loss and the same standardisation
     pad, unpad = fits["padded"], fits["unpadded"]
     np.testing.assert_allclose(pad.losses[0], unpad.losses[0], rtol=1e-5)
-    for a, b in [(pad.x_offset, unpad.x_offset), (pad.x_scale, unpad.x_scale), (pad.y_mean, unpad.y_mean),
-                 (pad.y_std, unpad.y_std)]:  # fmt: skip
+    for a, b in [
+        (pad.x_offset, unpad.x_offset),
+        (pad.x_scale, unpad.x_scale),
+        (pad.y_mean, unpad.y_mean),
+        (pad.y_std, unpad.y_std),
+    ]:
         np.testing.assert_allclose(a, b, rtol=1e-5)
     # and, up to float32 rounding amplified by training, the same predictions: far closer than
     # two ensembles of different keys
@@ -108,8 +116,13 @@ def test_one_compilation_for_every_fill_level(data, fits):
         mask = np.zeros(CAPACITY, bool)
         mask[rng.choice(CAPACITY, fill, replace=False)] = True
         X = np.where(mask[:, None], rng.uniform(0, 10, (CAPACITY, 2)), np.nan)
-        model = dnn.fit(X, np.where(mask, field(np.nan_to_num(X)), np.nan), mask, num_steps=STEPS,
-                        lr=1e-2 * (1 + fill / CAPACITY))  # a new learning rate is data too
+        model = dnn.fit(
+            X,
+            np.where(mask, field(np.nan_to_num(X)), np.nan),
+            mask,
+            num_steps=STEPS,
+            lr=1e-2 * (1 + fill / CAPACITY),
+        )  # a new learning rate is data too
         mean, var = dnn.predict(model, d["Xq"][:8])
         assert np.isfinite(np.asarray(mean)).all() and np.isfinite(np.asarray(var)).all()
     # the padded fixture already compiled this configuration
@@ -119,7 +132,9 @@ def test_one_compilation_for_every_fill_level(data, fits):
 def test_shapes_match_gpr_and_channel_map_matches_the_gp_map():
     rng = np.random.default_rng(4)
     X = rng.uniform(0, 2000, (40, 2))
-    Y = np.stack([-80 + 0.01 * X[:, 0], -90 + 5 * np.sin(X[:, 1] / 300), -85 - 0.005 * X[:, 1]], axis=1)
+    Y = np.stack(
+        [-80 + 0.01 * X[:, 0], -90 + 5 * np.sin(X[:, 1] / 300), -85 - 0.005 * X[:, 1]], axis=1
+    )
     mask = np.arange(40) < 30
     Xq = rng.uniform(0, 2000, (7, 2))
     fixed = gpr.GPParams(amplitude=1.0, length_scale=0.5, noise=0.05)
@@ -129,7 +144,10 @@ def test_shapes_match_gpr_and_channel_map_matches_the_gp_map():
         model = dnn.fit(X, y, mask, **small)
         dm, dv = dnn.predict(model, Xq)
         assert dm.shape == gm.shape and dv.shape == gv.shape
-        assert dnn.variance_per_output(model, dv).shape == (7, np.shape(y)[1] if np.ndim(y) == 2 else 1)
+        assert dnn.variance_per_output(model, dv).shape == (
+            7,
+            np.shape(y)[1] if np.ndim(y) == 2 else 1,
+        )
     assert model.ensemble == 3
     # fit_channel_map_dnn builds the very pytree the twin env reads from a GP map
     gp_map, _ = models.fit_channel_map(X, Y, mask, 2000.0, 8, init=fixed, num_steps=0)

@@ -56,7 +56,9 @@ def test_make_reset_step_shapes_and_info_names():
     assert obs.shape == env.observation_space(params).shape == (env.obs_size,)
     action = c["sample"](jax.random.PRNGKey(1))
     assert bool(env.action_space(params).contains(action))
-    obs, state, reward, terminated, truncated, info = c["step"](jax.random.PRNGKey(2), state, action, params)
+    obs, state, reward, terminated, truncated, info = c["step"](
+        jax.random.PRNGKey(2), state, action, params
+    )
     assert set(INFO_KEYS) <= set(info)
     for k in INFO_KEYS:
         assert info[k].shape == () and info[k].dtype == jnp.float32, k
@@ -115,7 +117,9 @@ def test_batched_auto_reset_equals_stepping_each_env_alone(times):
     nested = jax.tree.map(lambda x: x.reshape(4, *x.shape[2:]), nested)
     for i in range(4):
         pick = lambda x, i=i: x[i]  # noqa: E731
-        alone = c["step"](step_keys[i], jax.tree.map(pick, state), jax.tree.map(pick, actions_), params)
+        alone = c["step"](
+            step_keys[i], jax.tree.map(pick, state), jax.tree.map(pick, actions_), params
+        )
         assert bool(alone[4]) == (times[i] == 4)
         for out in (batched, nested):
             for a, b in zip(jax.tree.leaves(jax.tree.map(pick, out)), jax.tree.leaves(alone)):
@@ -160,7 +164,7 @@ def test_params_are_data_vmapped_scenarios_in_one_compile():
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     obs, state = jax.vmap(env.reset)(keys, batch)
     action = jax.vmap(c["sample"])(keys)
-    obs, state, r, *_ , info = jax.vmap(env.step)(keys, state, action, batch)
+    obs, state, r, *_, info = jax.vmap(env.step)(keys, state, action, batch)
     assert r.shape == (3,)
     chex.assert_tree_all_finite(r)
 
@@ -247,15 +251,28 @@ def test_conservation_and_rates_per_step(seed, warmup, lam):
     ex = {k: float(v) for k, v in ex.items()}
     tol = 1e-4 * (1.0 + float(jnp.sum(state.queue)) + float(jnp.sum(state.buffer)))
     # data is never created or lost: queues and buffers
-    assert ex["queued"] - float(jnp.sum(state.queue)) == pytest.approx(ex["generated"] - ex["collected"], abs=tol)
+    assert ex["queued"] - float(jnp.sum(state.queue)) == pytest.approx(
+        ex["generated"] - ex["collected"], abs=tol
+    )
     assert ex["buffered"] - float(jnp.sum(state.buffer)) == pytest.approx(
         ex["collected"] - ex["delivered"] - ex["dropped"], abs=tol
     )
     # relays cancel: what UAVs sent to UAVs is what UAVs received from UAVs
-    to_uavs = float(jnp.sum(out.sent * (1.0 - jax.jit(actions.decode)(c["sample"](ka), params).phi[:, 0])))
+    to_uavs = float(
+        jnp.sum(out.sent * (1.0 - jax.jit(actions.decode)(c["sample"](ka), params).phi[:, 0]))
+    )
     assert float(jnp.sum(out.relayed_in)) == pytest.approx(to_uavs, abs=tol)
     # rates finite and >= 0; no negative queue or buffer; buffer cap
-    for name in ("rate_gu", "rate_gu_e", "rate_uu", "rate_uu_e", "collected", "sent", "leak_gu", "leak_uav"):
+    for name in (
+        "rate_gu",
+        "rate_gu_e",
+        "rate_uu",
+        "rate_uu_e",
+        "collected",
+        "sent",
+        "leak_gu",
+        "leak_uav",
+    ):
         arr = np.asarray(getattr(out, name))
         assert np.isfinite(arr).all() and (arr >= 0).all(), name
     assert (np.asarray(new.queue) >= 0).all() and (np.asarray(new.buffer) >= 0).all()
@@ -263,13 +280,17 @@ def test_conservation_and_rates_per_step(seed, warmup, lam):
     # intercepted data never exceeds what was transmitted
     assert ex["eavesdropped"] <= ex["collected"] + float(jnp.sum(out.sent)) + 1e-4
     # (15) and (18)
-    assert ex["secure_throughput"] == pytest.approx(ex["throughput"] - lam * ex["eavesdropped"], abs=1e-4)
+    assert ex["secure_throughput"] == pytest.approx(
+        ex["throughput"] - lam * ex["eavesdropped"], abs=1e-4
+    )
     assert ex["reward"] == pytest.approx(
         ex["secure_throughput"] - ex["penalty_collision"] - ex["penalty_speed"], abs=1e-4
     )
     # (2b): the flown step never exceeds t_f v_m, and everyone stays inside the area
     max_step = float(params.v_max * params.t_fly)
-    assert (np.linalg.norm(np.asarray(new.uav_pos - state.uav_pos), axis=1) <= max_step * (1 + 1e-5)).all()
+    assert (
+        np.linalg.norm(np.asarray(new.uav_pos - state.uav_pos), axis=1) <= max_step * (1 + 1e-5)
+    ).all()
     assert float(jnp.linalg.norm(new.ea_pos - state.ea_pos)) <= max_step * (1 + 1e-5)
     for pos in (new.uav_pos, new.ea_pos):
         assert (np.asarray(pos) >= 0).all() and (np.asarray(pos) <= float(params.area_size)).all()
@@ -284,7 +305,9 @@ def test_routing_loop_moves_data_but_never_creates_it():
     action = {
         "move": jnp.zeros((3, 2)),
         "mode": jnp.zeros(3, jnp.int32),
-        "next_hop": jnp.array([1, 1, 0], jnp.int32),  # 0 -> UAV 1, 1 -> UAV 0 (first other), 2 -> BS
+        "next_hop": jnp.array(
+            [1, 1, 0], jnp.int32
+        ),  # 0 -> UAV 1, 1 -> UAV 0 (first other), 2 -> BS
         "assoc": jnp.zeros(30, jnp.int32),
     }
     exo = c["exo"](jax.random.PRNGKey(4), state, params).replace(arrivals=jnp.zeros(30))
@@ -310,7 +333,9 @@ def test_ideal_observation_adds_true_queues_and_rates():
     obs, state = env.reset(jax.random.PRNGKey(0), params)
     partial, _ = jaxdt.make(**SMALL)
     assert obs.shape[0] == partial.obs_size + 2 * 6
-    np.testing.assert_allclose(obs[partial.obs_size : partial.obs_size + 6], state.queue / params.uav_buffer_mbit)
+    np.testing.assert_allclose(
+        obs[partial.obs_size : partial.obs_size + 6], state.queue / params.uav_buffer_mbit
+    )
 
 
 # --- edges: no NaN anywhere ------------------------------------------------------------------
@@ -335,7 +360,9 @@ def test_no_nan_at_the_edges(overrides):
         def body(carry, k):
             obs, state = carry
             ka, ks = jax.random.split(k)
-            obs, state, r, te, tr, info = env.step(ks, state, env.action_space(params).sample(ka), params)
+            obs, state, r, te, tr, info = env.step(
+                ks, state, env.action_space(params).sample(ka), params
+            )
             return (obs, state), (obs, r, {k: info[k] for k in INFO_KEYS})
 
         return jax.lax.scan(body, (obs, state), jax.random.split(key, 8))
@@ -369,10 +396,18 @@ def test_best_response_moves_towards_the_transmitters():
     obs, state = env.reset(jax.random.PRNGKey(0), params)
     # far enough that the EA-UAV hears the GU at a fraction of the UAV's rate (no saturation)
     world = state.world.replace(gu_pos=jnp.array([[1800.0, 1800.0], [100.0, 100.0]]))
-    state = state.replace(world=world, ea_pos=jnp.array([300.0, 1800.0]), uav_pos=jnp.array([[1800.0, 1750.0]]),
-                          queue=jnp.array([50.0, 0.0]))
-    action = {"move": jnp.zeros((1, 2)), "mode": jnp.zeros(1, jnp.int32), "next_hop": jnp.zeros(1, jnp.int32),
-              "assoc": jnp.array([1, 0], jnp.int32)}
+    state = state.replace(
+        world=world,
+        ea_pos=jnp.array([300.0, 1800.0]),
+        uav_pos=jnp.array([[1800.0, 1750.0]]),
+        queue=jnp.array([50.0, 0.0]),
+    )
+    action = {
+        "move": jnp.zeros((1, 2)),
+        "mode": jnp.zeros(1, jnp.int32),
+        "next_hop": jnp.zeros(1, jnp.int32),
+        "assoc": jnp.array([1, 0], jnp.int32),
+    }
     exo = env.sample_exogenous(jax.random.PRNGKey(1), state, params)
     new, out, ex = jax.jit(env.transition)(state, action, exo, params)
     before = jnp.linalg.norm(state.ea_pos - world.gu_pos[0])
@@ -388,7 +423,11 @@ def test_jamming_reduces_eavesdropping():
     env, params = jaxdt.make(num_gus=3, num_uavs=2, follower="static")
     obs, state = env.reset(jax.random.PRNGKey(0), params)
     state = state.replace(ea_pos=state.uav_pos[0] + 30.0, queue=jnp.full(3, 20.0))
-    base = {"move": jnp.zeros((2, 2)), "next_hop": jnp.zeros(2, jnp.int32), "assoc": jnp.array([1, 1, 0], jnp.int32)}
+    base = {
+        "move": jnp.zeros((2, 2)),
+        "next_hop": jnp.zeros(2, jnp.int32),
+        "assoc": jnp.array([1, 1, 0], jnp.int32),
+    }
     exo = env.sample_exogenous(jax.random.PRNGKey(1), state, params)
     tr = jax.jit(env.transition)
     _, _, quiet = tr(state, {**base, "mode": jnp.array([0, 0], jnp.int32)}, exo, params)
@@ -411,7 +450,9 @@ def test_best_response_beats_its_own_candidates_and_nearly_matches_a_dense_grid(
     act = jax.vmap(space.sample)(keys)
     # a few random slots so buffers, queues and positions are not the take-off ones
     for k in jax.random.split(jax.random.PRNGKey(4), 3):
-        _, state, *_ = jax.vmap(env.step, (0, 0, 0, None))(jax.random.split(k, 64), state, act, params)
+        _, state, *_ = jax.vmap(env.step, (0, 0, 0, None))(
+            jax.random.split(k, 64), state, act, params
+        )
     bs = bs_position(params)
     dense = env.cfg.replace(ea_rings=4, ea_angles=16)
 
@@ -420,17 +461,28 @@ def test_best_response_beats_its_own_candidates_and_nearly_matches_a_dense_grid(
     def scores(st, a):
         dec = actions.decode(a, params)
         uav = fly(st.uav_pos, dec, params)
-        plan = eavesdropper.expected_plan(st.world, st.ea_pos, uav, st.queue, st.buffer, dec, params, bs)
+        plan = eavesdropper.expected_plan(
+            st.world, st.ea_pos, uav, st.queue, st.buffer, dec, params, bs
+        )
         grid = eavesdropper.clip_to_area(
-            st.ea_pos + params.v_max * params.t_fly * eavesdropper.polar_offsets(env.cfg.ea_rings, env.cfg.ea_angles),
+            st.ea_pos
+            + params.v_max
+            * params.t_fly
+            * eavesdropper.polar_offsets(env.cfg.ea_rings, env.cfg.ea_angles),
             params,
         )
-        picks = jnp.stack([
-            eavesdropper.best_response(c, st.world, st.ea_pos, uav, st.queue, st.buffer, dec, params, bs)
-            for c in (env.cfg, dense)
-        ])
-        return (eavesdropper.safe_scores(picks, st.world, uav, plan, dec, params),
-                eavesdropper.safe_scores(grid, st.world, uav, plan, dec, params))
+        picks = jnp.stack(
+            [
+                eavesdropper.best_response(
+                    c, st.world, st.ea_pos, uav, st.queue, st.buffer, dec, params, bs
+                )
+                for c in (env.cfg, dense)
+            ]
+        )
+        return (
+            eavesdropper.safe_scores(picks, st.world, uav, plan, dec, params),
+            eavesdropper.safe_scores(grid, st.world, uav, plan, dec, params),
+        )
 
     picked, grid = scores(state, act)
     default, fine = picked[:, 0], picked[:, 1]
@@ -450,9 +502,11 @@ def test_poisson_sampler_inverts_the_poisson_cdf_exactly():
 
     u = np.asarray(jax.random.uniform(jax.random.PRNGKey(7), (4000,)), np.float64)
     for rate, max_count in [(0.3, 20), (1.0, 43), (9.0, 43), (60.0, 2 * FULL_UNROLL)]:
-        got = np.asarray(jax.jit(poisson_inverse_cdf, static_argnums=2)(
-            jnp.asarray(u, jnp.float32), jnp.full(u.shape, rate, jnp.float32), max_count
-        ))
+        got = np.asarray(
+            jax.jit(poisson_inverse_cdf, static_argnums=2)(
+                jnp.asarray(u, jnp.float32), jnp.full(u.shape, rate, jnp.float32), max_count
+            )
+        )
         want = stats.poisson.ppf(u, rate)
         assert np.all(np.abs(got - want) <= 1.0)
         assert np.mean(got != want) < 2e-3, (rate, np.mean(got != want))

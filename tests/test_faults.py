@@ -44,10 +44,13 @@ _WRITER = textwrap.dedent(
 
 def _like():
     return slam_state.SlamState(
-        policy={"w": np.zeros((64, 64), np.float32)}, env_state=np.zeros(8, np.int64),
-        buffer=np.zeros((256, 4), np.float32), counts=np.zeros((2, 6), np.float32),
-        key=np.zeros(2, np.uint32), t_slot=np.zeros((), np.int32),
-    )  # fmt: skip
+        policy={"w": np.zeros((64, 64), np.float32)},
+        env_state=np.zeros(8, np.int64),
+        buffer=np.zeros((256, 4), np.float32),
+        counts=np.zeros((2, 6), np.float32),
+        key=np.zeros(2, np.uint32),
+        t_slot=np.zeros((), np.int32),
+    )
 
 
 def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
@@ -56,7 +59,9 @@ def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": ""}
     last_done = -1
     for trial in range(20):
-        p = subprocess.Popen([sys.executable, "-c", _WRITER, str(folder)], stdout=subprocess.PIPE, text=True, env=env)
+        p = subprocess.Popen(
+            [sys.executable, "-c", _WRITER, str(folder)], stdout=subprocess.PIPE, text=True, env=env
+        )
         first = p.stdout.readline()  # one round written by this process: it is now saving the next
         assert first.strip(), "the writer died before it saved anything"
         time.sleep(rng.uniform(0.0, 0.4))
@@ -70,7 +75,14 @@ def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
         # the newest complete round: every round printed is on disk; the one in flight may be too
         assert r in (last_done, last_done + 1), (trial, r, last_done)
         last_done = r
-        for leaf in (state.policy["w"], state.env_state, state.buffer, state.counts, state.key, state.t_slot):
+        for leaf in (
+            state.policy["w"],
+            state.env_state,
+            state.buffer,
+            state.counts,
+            state.key,
+            state.t_slot,
+        ):
             assert np.all(np.asarray(leaf) == r), (trial, r)  # never a mix of two rounds
         assert meta["history"]["x"] == list(range(r + 1))
         kept = sorted(p.name for p in folder.iterdir() if not p.name.startswith("."))
@@ -79,6 +91,7 @@ def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
     assert last_done >= 20  # the kills fell across many saves, not one
 
 
+# a table: one row per line reads better than one item per line
 TINY = [
     "rounds=3", "deploy_slots=10", "twin_timesteps=800", "gp_steps=3", "grid_size=8", "buffer_capacity=64",
     "motion_capacity=16", "ppo.num_envs=16", "ppo.num_steps=50", "ppo.num_minibatches=2", "ppo.num_epochs=1",
@@ -89,8 +102,23 @@ TINY = [
 def _train(out, name, *extra):
     args = sum([["--set", s] for s in TINY], [])
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": "", "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "jaxdt", "train", *args, "--seeds", "2", "--out", str(out), "--name", name, *extra]
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "jaxdt",
+        "train",
+        *args,
+        "--seeds",
+        "2",
+        "--out",
+        str(out),
+        "--name",
+        name,
+        *extra,
+    ]
+    return subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
 
 
 @pytest.mark.slow

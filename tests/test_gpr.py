@@ -369,4 +369,6 @@ def test_subset_depends_on_valid_points_alone():
     padded = np.asarray(gpr.subset_indices(jnp.asarray(mask), key, 5))
     np.testing.assert_array_equal(np.flatnonzero(mask)[dense], padded)
     # with fewer valid points than the subset, padded slots come last
-    assert set(np.asarray(gpr.subset_indices(jnp.asarray(mask), key, 12))[:9]) == set(np.flatnonzero(mask))
+    assert set(np.asarray(gpr.subset_indices(jnp.asarray(mask), key, 12))[:9]) == set(
+        np.flatnonzero(mask)
+    )

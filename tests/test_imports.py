@@ -20,16 +20,31 @@ import pathlib
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PKG = ROOT / "jaxdt"
 
+# a table: one row per line reads better than one item per line
 LAYERS = {
-    "jaxdt.validation": 0, "jaxdt.stats": 0, "jaxdt.provenance": 0, "jaxdt.physics": 0, "jaxdt.rng": 0,
-    "jaxdt.parallel": 0, "jaxdt.runs": 0, "jaxdt.config": 0, "jaxdt.rl.checkpoint": 0,
-    "jaxdt.twin": 1, "jaxdt.spaces": 1,
-    "jaxdt.envs": 2, "jaxdt.registry": 2, "jaxdt": 2,
+    "jaxdt.validation": 0,
+    "jaxdt.stats": 0,
+    "jaxdt.provenance": 0,
+    "jaxdt.physics": 0,
+    "jaxdt.rng": 0,
+    "jaxdt.parallel": 0,
+    "jaxdt.runs": 0,
+    "jaxdt.config": 0,
+    "jaxdt.rl.checkpoint": 0,
+    "jaxdt.twin": 1,
+    "jaxdt.spaces": 1,
+    "jaxdt.envs": 2,
+    "jaxdt.registry": 2,
+    "jaxdt": 2,
     "jaxdt.rollout": 3,
-    "jaxdt.rl": 4, "jaxdt.wrappers": 4,
-    "jaxdt.slam": 5, "jaxdt.sweep": 5, "jaxdt.evaluation": 5,
+    "jaxdt.rl": 4,
+    "jaxdt.wrappers": 4,
+    "jaxdt.slam": 5,
+    "jaxdt.sweep": 5,
+    "jaxdt.evaluation": 5,
     "jaxdt.experiments": 6,
-    "jaxdt.cli": 7, "jaxdt.__main__": 7,
+    "jaxdt.cli": 7,
+    "jaxdt.__main__": 7,
 }  # fmt: skip  (a table: one layer per line reads better than one name per line)
 
 
@@ -49,7 +64,12 @@ def imports_of(path: pathlib.Path) -> set[str]:
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name.split(".")[0] == "jaxdt"}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and node.module.split(".")[0] == "jaxdt":
+        elif (
+            isinstance(node, ast.ImportFrom)
+            and node.level == 0
+            and node.module
+            and node.module.split(".")[0] == "jaxdt"
+        ):
             for a in node.names:
                 sub = f"{node.module}.{a.name}"
                 found.add(sub if is_module(sub) else node.module)
@@ -69,8 +89,12 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_no_module_imports_from_a_layer_above_it():
-    upward = [f"{m} (layer {layer(m)}) imports {d} (layer {layer(d)})"
-              for m, deps in graph().items() for d in sorted(deps) if layer(d) > layer(m)]  # fmt: skip
+    upward = [
+        f"{m} (layer {layer(m)}) imports {d} (layer {layer(d)})"
+        for m, deps in graph().items()
+        for d in sorted(deps)
+        if layer(d) > layer(m)
+    ]
     assert not upward, "\n".join(upward)
 
 

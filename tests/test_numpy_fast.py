@@ -27,12 +27,14 @@ from tests.reference import numpy_step as ref
 RTOL, ATOL = 1e-9, 1e-9  # both sides are float64; only summation order differs
 SLOTS = 120
 STATE_KEYS = ("time", "uav_pos", "ea_pos", "queue", "buffer", "g2u_db", "rate_gu_e", "rate_uu_e")
+# a table: one row per line reads better than one item per line
 OUTCOME_KEYS = (
     "rate_gu", "rate_gu_e", "rate_uu", "rate_uu_e", "collected", "sent", "relayed_in", "leak_gu",
     "leak_uav", "queue", "buffer", "dropped", "throughput", "eavesdropped", "secure_throughput",
 )  # fmt: skip
 BR_KEYS = ("coarse", "coarse_expected", "coarse_scores", "fine", "fine_expected", "fine_scores")
 
+# a table: one row per line reads better than one item per line
 SCENARIOS = {
     "paper-br": dict(),  # the benchmark's scenario: 30 GUs, 3 UAVs, best response, refine
     "br-coarse-fixed": dict(num_gus=7, num_uavs=4, ea_rings=2, ea_angles=5, ea_refine=False,
@@ -114,7 +116,9 @@ def test_transition_equals_the_loop_oracle(name):
     world = random_world(cfg, rng)
     env = numpy_fast.NumpyEnv(cfg, seed=0, world=world)
     problems, ties = [], 0
-    hits = dict.fromkeys(("collected", "delivered", "eavesdropped", "dropped", "collisions", "speeding", "p_e"), 0)  # fmt: skip
+    hits = dict.fromkeys(
+        ("collected", "delivered", "eavesdropped", "dropped", "collisions", "speeding", "p_e"), 0
+    )
     for t in range(SLOTS):
         s, a, e = random_slot(cfg, env, world, rng)
         fs, fx, fd = env.transition(s, a, e)
@@ -196,9 +200,12 @@ def test_observation_layout_equals_jax(observation):
     s = env.state
     jstate = EnvState(
         time=jnp.asarray(int(s["time"]), jnp.int32),
-        **{k: jnp.asarray(s[k], jnp.float32) for k in ("uav_pos", "ea_pos", "queue", "buffer", "g2u_db", "rate_gu_e", "rate_uu_e")},
+        **{
+            k: jnp.asarray(s[k], jnp.float32)
+            for k in ("uav_pos", "ea_pos", "queue", "buffer", "g2u_db", "rate_gu_e", "rate_uu_e")
+        },
         world=World(**{k: jnp.asarray(v, jnp.float32) for k, v in world.items()}),
-    )  # fmt: skip
+    )
     expect = np.asarray(jenv.get_obs(jstate, params))
     got = env.observe(s)
     assert got.dtype == np.float32 and got.shape == expect.shape

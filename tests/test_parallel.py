@@ -16,8 +16,13 @@ from jaxdt.rl import ppo
 
 
 def _max_rel(a, b) -> float:
-    diffs = jax.tree.map(lambda x, y: float(np.max(np.abs(np.asarray(x) - np.asarray(y)))
-                                            / (np.max(np.abs(np.asarray(x))) + 1e-6)), a, b)  # fmt: skip
+    diffs = jax.tree.map(
+        lambda x, y: float(
+            np.max(np.abs(np.asarray(x) - np.asarray(y))) / (np.max(np.abs(np.asarray(x))) + 1e-6)
+        ),
+        a,
+        b,
+    )
     return max(jax.tree.leaves(diffs))
 
 
@@ -30,8 +35,14 @@ def two_devices():
 
 def test_secure_uav_training_same_on_one_and_two_devices(two_devices):
     env, params = jaxdt.make("SecureUAV-v0", num_gus=8, episode_length=20)
-    cfg = ppo.PPOConfig(total_timesteps=8 * 20 * 3, num_envs=8, num_steps=20, num_minibatches=2,
-                        hidden_sizes=(32, 32), log_info_keys=("secure_throughput",))  # fmt: skip
+    cfg = ppo.PPOConfig(
+        total_timesteps=8 * 20 * 3,
+        num_envs=8,
+        num_steps=20,
+        num_minibatches=2,
+        hidden_sizes=(32, 32),
+        log_info_keys=("secure_throughput",),
+    )
     one = parallel.make_mesh(jax.devices()[:1])
     outs = {}
     for name, mesh in (("one", one), ("two", two_devices)):
@@ -44,7 +55,9 @@ def test_secure_uav_training_same_on_one_and_two_devices(two_devices):
     p1, p2 = outs["one"]["train_state"].params, outs["two"]["train_state"].params
     assert _max_rel(p1, p2) < 1e-4
     for k in ("episode_return", "secure_throughput", "value_loss"):
-        np.testing.assert_allclose(outs["one"]["metrics"][k], outs["two"]["metrics"][k], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(
+            outs["one"]["metrics"][k], outs["two"]["metrics"][k], rtol=1e-4, atol=1e-5
+        )
     # and the training moved the parameters (the comparison is not between two untouched inits)
     init = ppo.make_train(cfg, env, params).init(jax.random.PRNGKey(3)).train.params
     assert _max_rel(init, p2) > 1e-3
@@ -65,7 +78,9 @@ def test_sharded_seeds_vmapped(two_devices):
 def test_num_envs_must_divide_over_devices(two_devices):
     env, params = jaxdt.make("SecureUAV-v0", num_gus=8)
     cfg = ppo.PPOConfig(total_timesteps=300, num_envs=3, num_steps=100, num_minibatches=1)
-    with pytest.raises(ValueError, match=r"PPOConfig.num_envs=3 must be a multiple of the number of devices \(2\)"):
+    with pytest.raises(
+        ValueError, match=r"PPOConfig.num_envs=3 must be a multiple of the number of devices \(2\)"
+    ):
         ppo.make_train(cfg, env, params, mesh=two_devices)
 
 

@@ -54,15 +54,18 @@ from tests.reference import numpy_step as ref
 
 STEPS = 100
 RTOL = 1e-4
+# a table: one row per line reads better than one item per line
 STATE_ATOL = {
     "time": 0.0, "uav_pos": 1e-3, "ea_pos": 1e-3, "queue": 1e-4, "buffer": 1e-4,
     "g2u_db": 1e-3, "rate_gu_e": 1e-4, "rate_uu_e": 1e-4,
 }  # fmt: skip
+# a table: one row per line reads better than one item per line
 EXTRA_ATOL = {
     "throughput": 1e-4, "eavesdropped": 1e-4, "secure_throughput": 1e-4, "generated": 1e-4,
     "collected": 1e-4, "delivered": 1e-4, "dropped": 1e-4, "queued": 1e-4, "buffered": 1e-4,
     "penalty_collision": 0.0, "penalty_speed": 0.0, "reward": 1e-4, "ea_reward": 1e-4,
 }  # fmt: skip
+# a table: one row per line reads better than one item per line
 OUTCOME_ATOL = {
     "rate_gu": 1e-4, "rate_gu_e": 1e-4, "rate_uu": 1e-4, "rate_uu_e": 1e-4, "collected": 1e-4,
     "sent": 1e-4, "relayed_in": 1e-4, "leak_gu": 1e-4, "leak_uav": 1e-4, "queue": 1e-4,
@@ -73,6 +76,7 @@ BR_ATOL = 1e-4  # Mbit: expected-E scores of best-response candidates
 SNAP_M = 1e-2  # a JAX EA position within 1 cm of a reference candidate IS that candidate
 
 # static shape configurations: one compile each
+# a table: one row per line reads better than one item per line
 GROUPS = {
     "tiny-static": dict(num_gus=1, num_uavs=1, follower="static", shadow_features=4, num_hotspots=1),
     "big-patrol": dict(num_gus=40, num_uavs=5, follower="patrol", shadow_features=16, num_hotspots=2),
@@ -159,8 +163,19 @@ def cfg_numbers(cfg: ScenarioConfig, params) -> dict:
 
 
 def state_dict(state) -> dict:
-    d = {k: np.asarray(getattr(state, k), dtype=np.float64) for k in
-         ("time", "uav_pos", "ea_pos", "queue", "buffer", "g2u_db", "rate_gu_e", "rate_uu_e")}  # fmt: skip
+    d = {
+        k: np.asarray(getattr(state, k), dtype=np.float64)
+        for k in (
+            "time",
+            "uav_pos",
+            "ea_pos",
+            "queue",
+            "buffer",
+            "g2u_db",
+            "rate_gu_e",
+            "rate_uu_e",
+        )
+    }
     for k in ("gu_pos", "shadow_freqs", "shadow_coefs", "hotspots"):
         d[k] = np.asarray(getattr(state.world, k), dtype=np.float64)
     return d
@@ -233,8 +248,14 @@ def compiled(group: str):
             action = space.sample(k_a)
             exo = env.sample_exogenous(k_e, state, params)
             new_state, outcome, extras = env.transition(state, action, exo, params)
-            rec = {"state": state, "action": action, "exo": exo, "new_state": new_state,
-                   "outcome": outcome, "extras": extras}  # fmt: skip
+            rec = {
+                "state": state,
+                "action": action,
+                "exo": exo,
+                "new_state": new_state,
+                "outcome": outcome,
+                "extras": extras,
+            }
             return new_state, rec
 
         _, recs = jax.lax.scan(body, state0, jax.random.split(key, steps))
@@ -292,13 +313,17 @@ def check_best_response(cfg: dict, s: dict, a: dict, uav_pos, jax_ea, jax_expect
     dist = np.sqrt(np.sum((members - jax_ea[None, :]) ** 2, axis=1))
     k = int(np.argmin(dist))
     if dist[k] > SNAP_M:
-        problems.append(f"step {step}: JAX's EA position {jax_ea.tolist()} is no best-response candidate "
-                        f"(nearest {members[k].tolist()} at {dist[k]:.3g} m)")  # fmt: skip
+        problems.append(
+            f"step {step}: JAX's EA position {jax_ea.tolist()} is no best-response candidate "
+            f"(nearest {members[k].tolist()} at {dist[k]:.3g} m)"
+        )
         return problems, jax_ea
     score = ref.candidate_score(cfg, s, uav_pos, br["dec"], br["plan"], members[k])
     if score < br["choice_score"] - tol:
-        problems.append(f"step {step}: JAX's EA choice {jax_ea.tolist()} scores {score:.6g} < "
-                        f"the reference best {br['choice_score']:.6g} at {br['choice'].tolist()}")  # fmt: skip
+        problems.append(
+            f"step {step}: JAX's EA choice {jax_ea.tolist()} scores {score:.6g} < "
+            f"the reference best {br['choice_score']:.6g} at {br['choice'].tolist()}"
+        )
     return problems, members[k]
 
 
@@ -420,10 +445,16 @@ def _hand_cfg(**over) -> dict:
 
 def _hand_state(q: int, z: int, **over) -> dict:
     s = {
-        "time": 0.0, "uav_pos": np.zeros((z, 2)), "ea_pos": np.array([2000.0, 2000.0]),
-        "queue": np.zeros(q), "buffer": np.zeros(z), "gu_pos": np.zeros((q, 2)),
-        "shadow_freqs": np.ones((1, 2)), "shadow_coefs": np.zeros((q, 2)), "hotspots": np.zeros((2, 1, 2)),
-    }  # fmt: skip
+        "time": 0.0,
+        "uav_pos": np.zeros((z, 2)),
+        "ea_pos": np.array([2000.0, 2000.0]),
+        "queue": np.zeros(q),
+        "buffer": np.zeros(z),
+        "gu_pos": np.zeros((q, 2)),
+        "shadow_freqs": np.ones((1, 2)),
+        "shadow_coefs": np.zeros((q, 2)),
+        "hotspots": np.zeros((2, 1, 2)),
+    }
     s.update(over)
     return s
 
@@ -442,8 +473,13 @@ def _still(q: int, z: int, **over) -> dict:
 def test_reference_one_gu_one_uav_by_hand():
     # GU right under the UAV (d = H = 100 m), BS at the origin on a 25 m mast, EA far away.
     cfg = _hand_cfg()
-    s = _hand_state(1, 1, uav_pos=np.array([[100.0, 100.0]]), gu_pos=np.array([[100.0, 100.0]]),
-                    queue=np.array([5.0]))  # fmt: skip
+    s = _hand_state(
+        1,
+        1,
+        uav_pos=np.array([[100.0, 100.0]]),
+        gu_pos=np.array([[100.0, 100.0]]),
+        queue=np.array([5.0]),
+    )
     exo = {
         "fading_uav": np.zeros((1, 1, 2)),
         "fading_ea": np.zeros((1, 2)),
@@ -478,9 +514,14 @@ def test_reference_one_gu_one_uav_by_hand():
 def test_reference_interference_and_jamming_by_hand():
     # two GUs share UAV 0; UAV 1 jams (mode switching); both GUs 200 m away horizontally.
     cfg = _hand_cfg(num_gus=2, num_uavs=2, jam_scheme=0, rician_k_db=40.0)
-    s = _hand_state(2, 2, uav_pos=np.array([[500.0, 500.0], [900.0, 500.0]]),
-                    gu_pos=np.array([[700.0, 500.0], [500.0, 700.0]]), queue=np.array([1.0, 1.0]),
-                    ea_pos=np.array([500.0, 900.0]))  # fmt: skip
+    s = _hand_state(
+        2,
+        2,
+        uav_pos=np.array([[500.0, 500.0], [900.0, 500.0]]),
+        gu_pos=np.array([[700.0, 500.0], [500.0, 700.0]]),
+        queue=np.array([1.0, 1.0]),
+        ea_pos=np.array([500.0, 900.0]),
+    )
     exo = {
         "fading_uav": np.zeros((2, 2, 2)),
         "fading_ea": np.zeros((2, 2)),
@@ -511,8 +552,12 @@ def test_reference_interference_and_jamming_by_hand():
 def test_reference_buffer_cap_penalties_and_decoding_by_hand():
     cfg = _hand_cfg(num_gus=1, num_uavs=3, uav_buffer_mbit=2.0, d_min=5.0)
     # UAVs 0 and 1 end up 3 m apart (one collision pair); UAV 2 requests (1, 1) x 100 m (speeding)
-    s = _hand_state(1, 3, uav_pos=np.array([[1000.0, 1000.0], [1003.0, 1000.0], [10.0, 10.0]]),
-                    buffer=np.array([3.0, 0.0, 0.0]))  # fmt: skip
+    s = _hand_state(
+        1,
+        3,
+        uav_pos=np.array([[1000.0, 1000.0], [1003.0, 1000.0], [10.0, 10.0]]),
+        buffer=np.array([3.0, 0.0, 0.0]),
+    )
     exo = {
         "fading_uav": np.zeros((1, 3, 2)),
         "fading_ea": np.zeros((1, 2)),

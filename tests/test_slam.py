@@ -24,7 +24,13 @@ TINY = dict(
     grid_size=12,
     motion_capacity=16,
     buffer_capacity=128,
-    ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 2, "num_epochs": 2, "hidden_sizes": [32, 32]},
+    ppo={
+        "num_envs": 16,
+        "num_steps": 50,
+        "num_minibatches": 2,
+        "num_epochs": 2,
+        "hidden_sizes": [32, 32],
+    },
     scenario={"num_gus": 6, "num_uavs": 2},
     log=False,
 )
@@ -56,7 +62,13 @@ def test_rounds_count_interactions_and_fill_the_buffer(batch):
     h = res[2].history
     assert h["interactions"] == [20 * 2, 40 * 2, 60 * 2]  # one per UAV report per slot
     assert h["samples"][0] > 0 and h["samples"][-1] >= h["samples"][0]
-    for k in ("secure_throughput", "throughput", "eavesdropped", "channel_error_db", "twin_mismatch"):
+    for k in (
+        "secure_throughput",
+        "throughput",
+        "eavesdropped",
+        "channel_error_db",
+        "twin_mismatch",
+    ):
         assert np.isfinite(res.history[k]).all() and res.history[k].shape == (4, 3), k
     assert (res.history["twin_mismatch"] >= 0).all()
     assert set(res.timings) == {"deploy", "fit", "train"} and res.timings["train"].shape == (3,)
@@ -71,18 +83,24 @@ def test_seed_i_of_a_batch_is_the_single_run(batch):
     res, single = batch[0], batch[1]
     assert single.seeds == [1] and res.seeds[3] == 1 and res.methods[3] == "dt-rppo"
     for k in ("secure_throughput", "throughput", "eavesdropped", "reward", "samples"):
-        np.testing.assert_allclose(res.history[k][3, 0], single.history[k][0, 0], rtol=1e-4, atol=1e-5,
-                                   err_msg=k)  # fmt: skip
-    np.testing.assert_allclose(res.history["channel_error_db"][3, 0], single.history["channel_error_db"][0, 0],
-                               rtol=1e-3)  # fmt: skip
+        np.testing.assert_allclose(
+            res.history[k][3, 0], single.history[k][0, 0], rtol=1e-4, atol=1e-5, err_msg=k
+        )
+    np.testing.assert_allclose(
+        res.history["channel_error_db"][3, 0], single.history["channel_error_db"][0, 0], rtol=1e-3
+    )
     # the other seed is another run
-    assert res.history["secure_throughput"][2, 0] != pytest.approx(single.history["secure_throughput"][0, 0])
+    assert res.history["secure_throughput"][2, 0] != pytest.approx(
+        single.history["secure_throughput"][0, 0]
+    )
 
 
 def test_methods_of_a_seed_are_paired_and_differ_only_in_kappa(batch):
     res = batch[0]
     h = res.history
-    for s in range(2):  # round 1 deploys the same initial policy in the same world with the same keys
+    for s in range(
+        2
+    ):  # round 1 deploys the same initial policy in the same world with the same keys
         for k in ("secure_throughput", "samples", "channel_error_db"):
             np.testing.assert_allclose(h[k][s, 0], h[k][2 + s, 0], rtol=1e-6, err_msg=k)
     np.testing.assert_allclose(np.asarray(res.twin.kappa), [0.0, 0.0, 0.5, 0.5])
@@ -93,10 +111,15 @@ def test_a_batched_run_resumes_exactly(batch, tmp_path):
     import shutil
 
     res, _, ckpt = batch
-    assert sorted(p.name for p in ckpt.iterdir()) == ["round-00001", "round-00002"]  # the newest two
+    assert sorted(p.name for p in ckpt.iterdir()) == [
+        "round-00001",
+        "round-00002",
+    ]  # the newest two
     shutil.copytree(ckpt / "round-00001", tmp_path / "round-00001")  # as if killed during round 3
     cfg = slam.SlamConfig(method="dt-rppo", **{**TINY, "rounds": 3})
-    again = slam.run(cfg, num_seeds=2, methods=("dt-ppo", "dt-rppo"), checkpoint_dir=tmp_path, resume=True)
+    again = slam.run(
+        cfg, num_seeds=2, methods=("dt-ppo", "dt-rppo"), checkpoint_dir=tmp_path, resume=True
+    )
     for k in res.history:
         np.testing.assert_allclose(again.history[k], res.history[k], rtol=1e-6, err_msg=k)
     for a, b in zip(jax.tree.leaves(again.policy), jax.tree.leaves(res.policy), strict=True):
@@ -115,7 +138,10 @@ def test_static_scenario_fields_cannot_vary_along_the_batch():
 def test_dt_ppo_has_no_bonus_and_ideal_ppo_runs(batch):
     ideal = slam.run(slam.SlamConfig(method="ideal-ppo", **TINY), num_seeds=2)
     assert ideal.history["secure_throughput"].shape[0] == 2
-    assert ideal.history["interactions"][-1] % 2 == 0 and np.isfinite(ideal.history["secure_throughput"]).all()
+    assert (
+        ideal.history["interactions"][-1] % 2 == 0
+        and np.isfinite(ideal.history["secure_throughput"]).all()
+    )
     s = metrics.summary(batch[0][0].history)
     assert set(s) == {"final_secure_throughput", "interactions_to_95pct"}
 
@@ -174,8 +200,14 @@ def test_cli_errors_are_one_line_and_exit_2(argv, message, capsys):
 def test_twin_fidelity_reports_every_modelled_variable(batch):
     cfg = slam.SlamConfig(method="dt-rppo", **TINY)
     fid = metrics.twin_fidelity(batch[0][2], cfg, slots=20)
-    for k in ("channel_relative_error", "demand_relative_error", "ea_motion_mean_error_m",
-              "secure_throughput_real", "secure_throughput_twin", "secure_throughput_gap"):
+    for k in (
+        "channel_relative_error",
+        "demand_relative_error",
+        "ea_motion_mean_error_m",
+        "secure_throughput_real",
+        "secure_throughput_twin",
+        "secure_throughput_gap",
+    ):
         assert np.isfinite(fid[k]) and (k.startswith("secure_throughput_") or fid[k] >= 0), k
     assert fid["channel_relative_error"] < 1.0
 

@@ -27,7 +27,13 @@ from jaxdt.envs.views import FollowerView, LeaderView
 from jaxdt.rl import ppo
 from jaxdt.rl import stackelberg as sg
 
-SMALL_PPO = {"num_envs": 16, "num_steps": 20, "num_minibatches": 2, "num_epochs": 4, "hidden_sizes": (32, 32)}
+SMALL_PPO = {
+    "num_envs": 16,
+    "num_steps": 20,
+    "num_minibatches": 2,
+    "num_epochs": 4,
+    "hidden_sizes": (32, 32),
+}
 TINY = sg.StackelbergConfig(
     scenario={"num_gus": 4, "num_uavs": 1, "episode_length": 20, "area_size": 1000.0},
     phases=2,
@@ -55,9 +61,12 @@ def leader_rule(p, obs, key):
     """A deterministic leader (Z = 2, Q = 3) read off s^l."""
     del key
     h = p @ obs
-    return {"move": jnp.tanh(h[:4]).reshape(2, 2), "mode": (h[4:6] > 0).astype(jnp.int32),
-            "next_hop": (h[6:8] > 0).astype(jnp.int32),
-            "assoc": jnp.clip(jnp.floor(1.5 * (jnp.tanh(h[8:11]) + 1)), 0, 2).astype(jnp.int32)}  # fmt: skip
+    return {
+        "move": jnp.tanh(h[:4]).reshape(2, 2),
+        "mode": (h[4:6] > 0).astype(jnp.int32),
+        "next_hop": (h[6:8] > 0).astype(jnp.int32),
+        "assoc": jnp.clip(jnp.floor(1.5 * (jnp.tanh(h[8:11]) + 1)), 0, 2).astype(jnp.int32),
+    }
 
 
 def test_views_replay_the_env_step_for_step():
@@ -81,10 +90,14 @@ def test_views_replay_the_env_step_for_step():
         a = leader_rule(pl, env.get_obs(s_env, p_env), None)
         o_env, s_env, r_env, _, tr_env, i_env = env.step(k, s_env, a, p_env)
         o_lead, s_lead, r_lead, _, tr_lead, i_lead = lview.step(k, s_lead, a, p_lead)
-        o_fol, s_fol, r_fol, _, tr_fol, i_fol = fview.step(k, s_fol, follower_rule(pf, o_fol, None), p_fol)
+        o_fol, s_fol, r_fol, _, tr_fol, i_fol = fview.step(
+            k, s_fol, follower_rule(pf, o_fol, None), p_fol
+        )
         # LeaderView == SecureUAV(follower="learned")
         np.testing.assert_allclose(o_lead, o_env, rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose([r_lead, i_lead["ea_reward"]], [r_env, i_env["ea_reward"]], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(
+            [r_lead, i_lead["ea_reward"]], [r_env, i_env["ea_reward"]], rtol=1e-5, atol=1e-6
+        )
         # FollowerView: the same slot, its reward (19), the leaders' r_c in info, same EA path
         np.testing.assert_allclose(r_fol, i_env["ea_reward"], rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(i_fol["leader_reward"], r_env, rtol=1e-5, atol=1e-6)
@@ -151,7 +164,12 @@ def test_alternating_phases_compile_once_per_side(alternating):
 def test_equilibrium_diagnostic_is_finite(alternating):
     for out in alternating:
         eq = out["equilibrium"]
-        assert set(eq) == {"leader", "follower", "leader_under_new_follower", "follower_under_new_leader"}
+        assert set(eq) == {
+            "leader",
+            "follower",
+            "leader_under_new_follower",
+            "follower_under_new_leader",
+        }
         for side in eq.values():
             assert set(side) == {"before", "after", "gain", "relative_gain", "gain_se"}
             assert all(math.isfinite(v) for v in side.values()), side
@@ -163,12 +181,18 @@ def test_equilibrium_diagnostic_is_finite(alternating):
 def test_follower_learns_to_eavesdrop_a_fixed_leader(alternating):
     cfg = sg.with_scheme(TINY, "no_jamming")  # the leader always transmits: plenty to intercept
     game = sg.make_game(cfg)  # the compiled learner of the fixture (schemes are data)
-    leader = sg.init_side(jax.random.PRNGKey(10), game.leader_pcfg, game.leader_view, game.leader_params)
+    leader = sg.init_side(
+        jax.random.PRNGKey(10), game.leader_pcfg, game.leader_view, game.leader_params
+    )
     params = game.follower_env_params(leader["actor"])
-    random_follower = sg.init_side(jax.random.PRNGKey(11), game.follower_pcfg, game.follower_view, params)
+    random_follower = sg.init_side(
+        jax.random.PRNGKey(11), game.follower_pcfg, game.follower_view, params
+    )
     follower = random_follower
     for i in range(6):  # six warm-started phases (19k steps) against the same fixed leader
-        follower = game.train_follower(jax.random.PRNGKey(20 + i), params, follower)["train_state"].params
+        follower = game.train_follower(jax.random.PRNGKey(20 + i), params, follower)[
+            "train_state"
+        ].params
     key = jax.random.PRNGKey(99)
     before = game.evaluate(leader["actor"], random_follower["actor"], game.leader_params, key)
     after = game.evaluate(leader["actor"], follower["actor"], game.leader_params, key)

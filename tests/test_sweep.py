@@ -27,12 +27,26 @@ def test_padded_gus_change_nothing():
             a = space.sample(k_a)
             a = {**a, "assoc": a["assoc"][:trim]}
             _, state, r, _, _, info = env.step(k_s, state, a, params)
-            keep = {k: info[k] for k in ("secure_throughput", "throughput", "eavesdropped", "generated",
-                                         "collected", "delivered", "dropped", "queued", "buffered")}  # fmt: skip
+            keep = {
+                k: info[k]
+                for k in (
+                    "secure_throughput",
+                    "throughput",
+                    "eavesdropped",
+                    "generated",
+                    "collected",
+                    "delivered",
+                    "dropped",
+                    "queued",
+                    "buffered",
+                )
+            }
             return state, (keep, r, state.uav_pos, state.ea_pos, state.queue[:5], state.buffer)
 
         _, state = env.reset(jax.random.PRNGKey(4), params)
-        return jax.jit(lambda s: jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(5), 40)))(state)
+        return jax.jit(
+            lambda s: jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(5), 40))
+        )(state)
 
     _, small_out = rollout(env_s, params_s, 5)
     state_p, padded_out = rollout(env_p, params_p, 8)
@@ -42,15 +56,29 @@ def test_padded_gus_change_nothing():
     assert float(np.sum(small_out[0]["generated"])) > 0  # the comparison is not of empty networks
 
 
-KEEP = ("secure_throughput", "throughput", "eavesdropped", "generated", "collected", "delivered", "dropped",
-        "queued", "buffered", "penalty_collision", "penalty_speed", "ea_reward")  # fmt: skip
+KEEP = (
+    "secure_throughput",
+    "throughput",
+    "eavesdropped",
+    "generated",
+    "collected",
+    "delivered",
+    "dropped",
+    "queued",
+    "buffered",
+    "penalty_collision",
+    "penalty_speed",
+    "ea_reward",
+)
 
 
 @pytest.mark.parametrize("follower", ["best_response", "follow_nearest"])
 def test_padded_uavs_and_gus_change_nothing(follower):
     """3 LE-UAVs / 8 GUs with 1 UAV and 3 GUs masked == the scenario built with 2 UAVs / 5 GUs,
     slot by slot, whatever the padded entries of the action say."""
-    small = jaxdt.ScenarioConfig(num_gus=5, num_uavs=2, episode_length=50, follower=follower, d_min=200.0)
+    small = jaxdt.ScenarioConfig(
+        num_gus=5, num_uavs=2, episode_length=50, follower=follower, d_min=200.0
+    )
     env_s = SecureUAV(small)
     params_s = env_s.default_params
     env_p = SecureUAV(small.replace(num_gus=8, num_uavs=3))
@@ -63,20 +91,36 @@ def test_padded_uavs_and_gus_change_nothing(follower):
             a = space_s.sample(k_a)  # an action of the small env; padding gets arbitrary values
             if padded:
                 noise = space_p.sample(k_p)
-                a = {"move": jnp.concatenate([a["move"], noise["move"][2:]]),
-                     "mode": jnp.concatenate([a["mode"], noise["mode"][2:]]),
-                     "next_hop": jnp.concatenate([a["next_hop"], noise["next_hop"][2:]]),
-                     "assoc": jnp.concatenate([a["assoc"], noise["assoc"][5:]])}  # fmt: skip
+                a = {
+                    "move": jnp.concatenate([a["move"], noise["move"][2:]]),
+                    "mode": jnp.concatenate([a["mode"], noise["mode"][2:]]),
+                    "next_hop": jnp.concatenate([a["next_hop"], noise["next_hop"][2:]]),
+                    "assoc": jnp.concatenate([a["assoc"], noise["assoc"][5:]]),
+                }
             # the UAVs fly towards each other so that collision penalties happen
-            a = {**a, "move": jnp.where(jnp.arange(a["move"].shape[0])[:, None] == 0, 0.3, a["move"])}
+            a = {
+                **a,
+                "move": jnp.where(jnp.arange(a["move"].shape[0])[:, None] == 0, 0.3, a["move"]),
+            }
             obs, state, r, _, _, info = env.step(k_s, state, a, params)
-            return state, ({k: info[k] for k in KEEP}, r, state.uav_pos[:2], state.ea_pos, state.queue[:5],
-                           state.buffer[:2], state.rate_gu_e[:5], state.rate_uu_e[:2], obs)  # fmt: skip
+            return state, (
+                {k: info[k] for k in KEEP},
+                r,
+                state.uav_pos[:2],
+                state.ea_pos,
+                state.queue[:5],
+                state.buffer[:2],
+                state.rate_gu_e[:5],
+                state.rate_uu_e[:2],
+                obs,
+            )
 
         _, state = env.reset(jax.random.PRNGKey(4), params)
         if padded:  # park the padded UAV on the EA-UAV: the follower must not notice it
             state = state.replace(uav_pos=state.uav_pos.at[2].set(state.ea_pos + 1.0))
-        return jax.jit(lambda s: jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(5), 40)))(state)
+        return jax.jit(
+            lambda s: jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(5), 40))
+        )(state)
 
     final_s, small_out = rollout(env_s, params_s, False)
     final_p, padded_out = rollout(env_p, params_p, True)
@@ -89,11 +133,17 @@ def test_padded_uavs_and_gus_change_nothing(follower):
     # the observation carries the same information: the small one's nonzero entries, rest zeros
     obs_s, obs_p = np.asarray(small_out[-1]), np.asarray(padded_out[-1])
     assert np.count_nonzero(obs_p, axis=1).tolist() == np.count_nonzero(obs_s, axis=1).tolist()
-    np.testing.assert_allclose(np.sort(obs_p, axis=1)[:, -obs_s.shape[1]:], np.sort(obs_s, axis=1), rtol=2e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        np.sort(obs_p, axis=1)[:, -obs_s.shape[1] :], np.sort(obs_s, axis=1), rtol=2e-5, atol=1e-6
+    )
     info = small_out[0]
-    assert float(np.sum(info["delivered"])) > 0 and float(np.sum(info["eavesdropped"])) > 0  # a live network
+    assert (
+        float(np.sum(info["delivered"])) > 0 and float(np.sum(info["eavesdropped"])) > 0
+    )  # a live network
     if follower == "best_response":
-        assert float(np.sum(info["penalty_collision"])) > 0 or float(np.sum(info["penalty_speed"])) > 0
+        assert (
+            float(np.sum(info["penalty_collision"])) > 0 or float(np.sum(info["penalty_speed"])) > 0
+        )
 
 
 def test_action_mask_rules_out_padding():
@@ -105,9 +155,13 @@ def test_action_mask_rules_out_padding():
     params = sweep.padded_params(env, env.cfg.replace(num_gus=4, num_uavs=2))
     head = distributions.make_distribution_head(env.action_space(params))
     logits = jax.random.normal(jax.random.PRNGKey(0), (500, head.param_size)) * 3.0
-    dist = head.distribution(logits, jnp.zeros((len(head.log_std_init),)), env.action_mask(None, params))
+    dist = head.distribution(
+        logits, jnp.zeros((len(head.log_std_init),)), env.action_mask(None, params)
+    )
     a = head.to_action(dist.sample(seed=jax.random.PRNGKey(1)))
-    assert int(jnp.max(a["assoc"][:, :4])) == 2 and int(jnp.max(a["assoc"][:, 4:])) == 0  # never UAV 2
+    assert (
+        int(jnp.max(a["assoc"][:, :4])) == 2 and int(jnp.max(a["assoc"][:, 4:])) == 0
+    )  # never UAV 2
     assert int(jnp.max(a["mode"][:, 2])) == 0 and int(jnp.max(a["next_hop"][:, 2])) == 0
     # UAV 0's others are (BS, UAV 1, UAV 2): hop 2 = UAV 2 is padding; UAV 1's are (BS, UAV 0, UAV 2)
     assert int(jnp.max(a["next_hop"][:, :2])) == 1 and int(jnp.min(a["next_hop"][:, :2])) == 0
@@ -117,18 +171,32 @@ def test_action_mask_rules_out_padding():
 def test_sweep_one_compile_matches_single_runs():
     """The grid (GU and UAV counts padded) x seeds in one program, its runs sharded over 2 devices,
     == each run trained alone; the deployed final policies == each deployed alone."""
-    cfg = sweep.SweepConfig(grid={"num_gus": [4, 6], "num_uavs": [1, 3]}, seeds=2, deploy_slots=30,
-                            total_timesteps=2 * 8 * 20, scenario={"episode_length": 20},
-                            ppo={"num_envs": 8, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]})  # fmt: skip
-    res = sweep.run(cfg, mesh=parallel.make_mesh(jax.devices()[:2]), log=False)  # 8 runs, 4 per device
-    assert [(p["num_gus"], p["num_uavs"]) for p in res["points"]] == [(4, 1), (4, 3), (6, 1), (6, 3)]
+    cfg = sweep.SweepConfig(
+        grid={"num_gus": [4, 6], "num_uavs": [1, 3]},
+        seeds=2,
+        deploy_slots=30,
+        total_timesteps=2 * 8 * 20,
+        scenario={"episode_length": 20},
+        ppo={"num_envs": 8, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]},
+    )
+    res = sweep.run(
+        cfg, mesh=parallel.make_mesh(jax.devices()[:2]), log=False
+    )  # 8 runs, 4 per device
+    assert [(p["num_gus"], p["num_uavs"]) for p in res["points"]] == [
+        (4, 1),
+        (4, 3),
+        (6, 1),
+        (6, 3),
+    ]
     for m in sweep.METRICS:
         assert np.all(np.isfinite(res[m]["mean"])) and len(res[m]["per_seed"]) == 4
     # different scenarios really differ (the params reached their runs)
     assert len({round(x, 6) for x in np.ravel(res["secure_throughput"]["per_seed"])}) > 4
     dep = res["deployed"]
     assert dep["slots"] == 30 and np.shape(dep["secure_throughput"]["per_seed"]) == (4, 2)
-    u, e, st = (np.asarray(dep[m]["per_seed"]) for m in ("throughput", "eavesdropped", "secure_throughput"))
+    u, e, st = (
+        np.asarray(dep[m]["per_seed"]) for m in ("throughput", "eavesdropped", "secure_throughput")
+    )
     assert np.all(np.isfinite(st)) and np.all(e >= 0) and np.all(u >= st) and np.all(u > 0)
 
     env, params, _ = sweep.build(cfg)
@@ -142,7 +210,9 @@ def test_sweep_one_compile_matches_single_runs():
         key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), seed)
         alone = alone_fn(key, one)
         expect = float(np.asarray(alone["metrics"]["secure_throughput"])[-tail:].mean())
-        assert res["secure_throughput"]["per_seed"][scenario][seed] == pytest.approx(expect, rel=1e-4, abs=1e-5)
+        assert res["secure_throughput"]["per_seed"][scenario][seed] == pytest.approx(
+            expect, rel=1e-4, abs=1e-5
+        )
         deployed = deploy_fn(jax.random.fold_in(key, 1), alone["train_state"].params["actor"], one)
         got = dep["secure_throughput"]["per_seed"][scenario][seed]
         assert got == pytest.approx(float(deployed["secure_throughput"]), rel=1e-3, abs=1e-4)

@@ -62,12 +62,16 @@ def _deploy(slots: int):
         k_act, k_exo, k_reset = jax.random.split(key, 3)
         exo = env.sample_exogenous(k_exo, state, params)
         new, out, _ = env.transition(state, space.sample(k_act), exo, params)
-        payload = fusion.ChannelSample.from_slot(new.g2u_db, out.collected, state.ea_pos, new.uav_pos, new.ea_pos)
+        payload = fusion.ChannelSample.from_slot(
+            new.g2u_db, out.collected, state.ea_pos, new.uav_pos, new.ea_pos
+        )
         buf = fusion.insert(buf, new.uav_pos, t, payload, 25.0, 10_000)
         served = (jnp.sum(out.collected, axis=1) > 0).astype(jnp.float32)
         counts = counts + jnp.stack([served * exo.arrivals / params.packet_mbit, served])
         _, fresh = env.reset_env(k_reset, params)
-        new = jax.tree.map(lambda a, b: jnp.where(new.time >= params.max_steps_in_episode, a, b), fresh, new)
+        new = jax.tree.map(
+            lambda a, b: jnp.where(new.time >= params.max_steps_in_episode, a, b), fresh, new
+        )
         return (new, buf, counts, t + 1), None
 
     @jax.jit
@@ -89,9 +93,13 @@ def fit_motion_from(buf, **gp_options) -> models.MotionModel:
     idx = np.argsort(-np.where(keep, np.asarray(buf.time), -1), kind="stable")[:MOTION_CAPACITY]
     p = buf.payload
     return models.fit_motion(
-        np.asarray(p.ea_prev)[idx], np.asarray(p.uav_positions)[idx], np.asarray(p.ea_pos)[idx],
-        keep[idx], float(real()[1].area_size), **gp_options,
-    )  # fmt: skip
+        np.asarray(p.ea_prev)[idx],
+        np.asarray(p.uav_positions)[idx],
+        np.asarray(p.ea_pos)[idx],
+        keep[idx],
+        float(real()[1].area_size),
+        **gp_options,
+    )
 
 
 @functools.cache
@@ -105,7 +113,9 @@ def twin(seed: int, channel: str = "gpr") -> TwinModel:
     if channel == "gpr":
         cmap, _ = models.fit_channel_map(X, Y, mask, area, GRID, **fixed)
     else:
-        cmap, _ = dnn.fit_channel_map_dnn(X, Y, mask, area, GRID, num_steps=100, hidden=(16,), ensemble=2)
+        cmap, _ = dnn.fit_channel_map_dnn(
+            X, Y, mask, area, GRID, num_steps=100, hidden=(16,), ensemble=2
+        )
     prior = models.DemandPosterior.prior(env.cfg.num_gus)
     demand = models.update_demand(prior, counts[0], counts[1])
     return TwinModel(channel=cmap, motion=fit_motion_from(buf, **fixed), demand=demand)
@@ -151,11 +161,15 @@ def test_twin_reset_step_shapes_and_info_names():
     env, params = c["env"], twin_params(twin(0))
     assert env.name == "SecureUAV-Twin-v0"
     obs, state = c["reset"](jax.random.PRNGKey(0), params)
-    assert obs.shape == env.observation_space(params).shape == (env.obs_size,) == (real()[0].obs_size,)
+    assert (
+        obs.shape == env.observation_space(params).shape == (env.obs_size,) == (real()[0].obs_size,)
+    )
     assert state.g2u_db.shape == (6, 2)
     action = c["sample"](jax.random.PRNGKey(1))
     assert bool(env.action_space(params).contains(action))
-    obs, state, reward, terminated, truncated, info = c["step"](jax.random.PRNGKey(2), state, action, params)
+    obs, state, reward, terminated, truncated, info = c["step"](
+        jax.random.PRNGKey(2), state, action, params
+    )
     assert set(TWIN_KEYS) <= set(info)
     for k in TWIN_KEYS:
         assert info[k].shape == () and info[k].dtype == jnp.float32, k
@@ -177,22 +191,39 @@ def test_twin_conservation_and_rates_per_step(seed, warmup, which):
     ex = {k: float(v) for k, v in ex.items()}
     tol = 1e-4 * (1.0 + float(jnp.sum(state.queue)) + float(jnp.sum(state.buffer)))
     # data is never created or lost: queues and buffers
-    assert ex["queued"] - float(jnp.sum(state.queue)) == pytest.approx(ex["generated"] - ex["collected"], abs=tol)
+    assert ex["queued"] - float(jnp.sum(state.queue)) == pytest.approx(
+        ex["generated"] - ex["collected"], abs=tol
+    )
     assert ex["buffered"] - float(jnp.sum(state.buffer)) == pytest.approx(
         ex["collected"] - ex["delivered"] - ex["dropped"], abs=tol
     )
-    for name in ("rate_gu", "rate_gu_e", "rate_uu", "rate_uu_e", "collected", "sent", "leak_gu", "leak_uav"):
+    for name in (
+        "rate_gu",
+        "rate_gu_e",
+        "rate_uu",
+        "rate_uu_e",
+        "collected",
+        "sent",
+        "leak_gu",
+        "leak_uav",
+    ):
         arr = np.asarray(getattr(out, name))
         assert np.isfinite(arr).all() and (arr >= 0).all(), name
     assert np.isfinite(ex["mismatch"]) and ex["mismatch"] >= 0.0
     assert (np.asarray(new.queue) >= 0).all() and (np.asarray(new.buffer) >= 0).all()
     assert (np.asarray(new.buffer) <= float(params.uav_buffer_mbit) + 1e-4).all()
     lam = float(params.lam)
-    assert ex["secure_throughput"] == pytest.approx(ex["throughput"] - lam * ex["eavesdropped"], abs=1e-4)
-    assert ex["reward"] == pytest.approx(ex["secure_throughput"] - ex["penalty_collision"] - ex["penalty_speed"], abs=1e-4)
+    assert ex["secure_throughput"] == pytest.approx(
+        ex["throughput"] - lam * ex["eavesdropped"], abs=1e-4
+    )
+    assert ex["reward"] == pytest.approx(
+        ex["secure_throughput"] - ex["penalty_collision"] - ex["penalty_speed"], abs=1e-4
+    )
     # (2b) for the LE-UAVs and the modelled EA-UAV; everyone stays inside the area
     max_step = float(params.v_max * params.t_fly)
-    assert (np.linalg.norm(np.asarray(new.uav_pos - state.uav_pos), axis=1) <= max_step * (1 + 1e-5)).all()
+    assert (
+        np.linalg.norm(np.asarray(new.uav_pos - state.uav_pos), axis=1) <= max_step * (1 + 1e-5)
+    ).all()
     assert float(jnp.linalg.norm(new.ea_pos - state.ea_pos)) <= max_step * (1 + 1e-5)
     for pos in (new.uav_pos, new.ea_pos):
         assert (np.asarray(pos) >= 0).all() and (np.asarray(pos) <= float(params.area_size)).all()
@@ -214,7 +245,9 @@ def test_new_twin_is_new_data_not_a_new_compile():
             key, ka, ks = jax.random.split(key, 3)
             obs, state, reward, *_ = step(ks, state, c["sample"](ka), params)
             rewards.append(float(reward))
-        outcomes.append((np.asarray(obs), np.asarray(state.g2u_db), np.asarray(state.ea_pos), rewards))
+        outcomes.append(
+            (np.asarray(obs), np.asarray(state.g2u_db), np.asarray(state.ea_pos), rewards)
+        )
     assert step._cache_size() == 1 and reset._cache_size() == 1
     # same keys and actions, different twins: different measured channels, EA moves and rewards
     for a, b in zip(outcomes[0], outcomes[1]):
@@ -243,7 +276,9 @@ def test_nothing_of_the_hidden_world_leaks_into_the_twin():
         trace = [obs]
         for _ in range(10):  # crosses the auto-reset after episode_length = 8 slots
             key, ka, ks = jax.random.split(key, 3)
-            obs, state, reward, terminated, truncated, info = c["step"](ks, state, c["sample"](ka), p)
+            obs, state, reward, terminated, truncated, info = c["step"](
+                ks, state, c["sample"](ka), p
+            )
             trace.append((obs, reward, truncated, info, state.replace(world=None)))
         runs.append(trace)
     for run in runs[1:]:
@@ -314,7 +349,9 @@ def test_grid_interpolation_stays_close_to_the_exact_posterior(channel_fits):
 
 
 def test_demand_conjugate_update_by_hand():
-    prior = models.DemandPosterior(shape=jnp.array([2.0, 1.0, 0.5]), rate=jnp.array([1.0, 4.0, 0.5]))
+    prior = models.DemandPosterior(
+        shape=jnp.array([2.0, 1.0, 0.5]), rate=jnp.array([1.0, 4.0, 0.5])
+    )
     packets, slots = jnp.array([10.0, 0.0, 3.0]), jnp.array([5.0, 2.0, 0.0])
     post = models.update_demand(prior, packets, slots)
     np.testing.assert_allclose(post.shape, [12.0, 1.0, 3.5])
@@ -340,7 +377,9 @@ def test_demand_posterior_converges_to_the_true_rate():
         post = models.update_demand(post, jnp.asarray(chunk.sum(0)), jnp.full(4, float(len(chunk))))
         sd.append(np.sqrt(np.asarray(post.variance)))
     # sequential = batch update (conjugacy, forget = 1); the posterior concentrates on the rate
-    batch = models.update_demand(models.DemandPosterior.prior(4), jnp.asarray(counts.sum(0)), jnp.full(4, 4000.0))
+    batch = models.update_demand(
+        models.DemandPosterior.prior(4), jnp.asarray(counts.sum(0)), jnp.full(4, 4000.0)
+    )
     np.testing.assert_allclose(post.shape, batch.shape, rtol=1e-5)
     np.testing.assert_allclose(post.rate, batch.rate, rtol=1e-5)
     assert (np.diff(np.stack(sd), axis=0) < 0).all()
@@ -359,7 +398,9 @@ def chase_nearest(rng, n):
     _, params = real()
     ea = rng.uniform(0.0, float(params.area_size), (n, 2))
     uav = HOVER + rng.uniform(-30.0, 30.0, (n, 2, 2))
-    nxt = jax.vmap(eavesdropper.follow_nearest, (0, 0, None))(jnp.asarray(ea, jnp.float32), jnp.asarray(uav, jnp.float32), params)
+    nxt = jax.vmap(eavesdropper.follow_nearest, (0, 0, None))(
+        jnp.asarray(ea, jnp.float32), jnp.asarray(uav, jnp.float32), params
+    )
     return ea, uav, np.asarray(nxt)
 
 
@@ -368,7 +409,9 @@ def test_motion_model_beats_zero_displacement():
     area = float(params.area_size)
     rng = np.random.default_rng(0)
     ea, uav, nxt = chase_nearest(rng, MOTION_CAPACITY)
-    model = models.fit_motion(ea, uav, nxt, np.ones(MOTION_CAPACITY, bool), area, num_steps=GP_STEPS)
+    model = models.fit_motion(
+        ea, uav, nxt, np.ones(MOTION_CAPACITY, bool), area, num_steps=GP_STEPS
+    )
     ea_q, uav_q, nxt_q = chase_nearest(rng, 400)
 
     @jax.jit
@@ -408,9 +451,25 @@ def _posterior_case():
     import jaxdt
     from jaxdt import slam
 
-    h = slam.run(slam.SlamConfig(rounds=1, deploy_slots=15, twin_timesteps=800, gp_steps=5, grid_size=10,
-                                 motion_capacity=16, buffer_capacity=64, scenario={"num_gus": 4, "num_uavs": 2},
-                                 ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 2, "num_epochs": 1,
-                                      "hidden_sizes": [16]}, log=False))[0]  # fmt: skip
+    h = slam.run(
+        slam.SlamConfig(
+            rounds=1,
+            deploy_slots=15,
+            twin_timesteps=800,
+            gp_steps=5,
+            grid_size=10,
+            motion_capacity=16,
+            buffer_capacity=64,
+            scenario={"num_gus": 4, "num_uavs": 2},
+            ppo={
+                "num_envs": 16,
+                "num_steps": 50,
+                "num_minibatches": 2,
+                "num_epochs": 1,
+                "hidden_sizes": [16],
+            },
+            log=False,
+        )
+    )[0]
     env, params = jaxdt.make("SecureUAV-v0", num_gus=4, num_uavs=2)
     return env, params, h.twin

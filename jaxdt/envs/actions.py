@@ -81,14 +81,20 @@ def decode(action: dict, params: EnvParams) -> Decoded:
     serving = (1.0 - jam) * active
     # associations (1), (3)
     assoc = jnp.clip(action["assoc"], 0, z_count)
-    x = (assoc[:, None] == jnp.arange(1, z_count + 1)[None, :]).astype(jnp.float32) * serving[None, :]
+    x = (assoc[:, None] == jnp.arange(1, z_count + 1)[None, :]).astype(jnp.float32) * serving[
+        None, :
+    ]
     # next hops (1), (3)
     table = other_uav_table(z_count)
     hop = jnp.clip(action["next_hop"], 0, z_count - 1)
     target = jnp.take_along_axis(table, hop[:, None], axis=1)[:, 0]  # [Z] F-index
-    target_busy = jnp.where(target > 0, 1.0 - serving[jnp.maximum(target - 1, 0)], 0.0)  # jamming or padding
+    target_busy = jnp.where(
+        target > 0, 1.0 - serving[jnp.maximum(target - 1, 0)], 0.0
+    )  # jamming or padding
     target = jnp.where(target_busy > 0, 0, target)
-    phi = (target[:, None] == jnp.arange(z_count + 1)[None, :]).astype(jnp.float32) * serving[:, None]
+    phi = (target[:, None] == jnp.arange(z_count + 1)[None, :]).astype(jnp.float32) * serving[
+        :, None
+    ]
     step = move * (params.v_max * params.t_fly) * active[:, None]
     return Decoded(step=step, jam=jam, x=x, phi=phi)
 

@@ -69,13 +69,17 @@ def clip_to_area(pos: jax.Array, params: EnvParams) -> jax.Array:
     return jnp.clip(pos, 0.0, params.area_size)
 
 
-def expected_plan(world: World, ea_pos, uav_pos, queue, buffer, dec: Decoded, params: EnvParams, bs_pos):
+def expected_plan(
+    world: World, ea_pos, uav_pos, queue, buffer, dec: Decoded, params: EnvParams, bs_pos
+):
     """The LE-UAVs' slot as the EA-UAV predicts it from mean channels [I-12]. -> LeaderPlan."""
     ch = mean_channels(world, uav_pos, ea_pos, params, bs_pos)
     return network.leader_side(queue, buffer, dec, ch.g2u, ch.u2f, params)
 
 
-def safe_scores(candidates, world: World, uav_pos, plan: network.LeaderPlan, dec: Decoded, params: EnvParams):
+def safe_scores(
+    candidates, world: World, uav_pos, plan: network.LeaderPlan, dec: Decoded, params: EnvParams
+):
     """Expected E(t) at each candidate [C, 2], minus 1e9 per LE-UAV closer than d_m (2a). -> [C].
 
     So a candidate that breaks (2a) loses to any that keeps it, and unsafe ones still rank
@@ -117,7 +121,9 @@ def best_response(
         # stay reachable: project back onto the disk of radius t_f v_m around the start (2b)
         off = fine - ea_pos
         norm = jnp.sqrt(jnp.sum(off * off, axis=-1, keepdims=True))
-        fine = clip_to_area(ea_pos + off * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9)), params)
+        fine = clip_to_area(
+            ea_pos + off * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-9)), params
+        )
         fs = score(fine)
         best = jnp.where(jnp.max(fs) > best_s, fine[jnp.argmax(fs)], best)
     return best
@@ -150,15 +156,24 @@ def patrol(ea_pos, time, params: EnvParams) -> jax.Array:
     return limit_step(ea_pos, target, params)
 
 
-def follower_observation(uav_pos, ea_pos, rate_gu_e, rate_uu_e, time, params: EnvParams) -> jax.Array:
+def follower_observation(
+    uav_pos, ea_pos, rate_gu_e, rate_uu_e, time, params: EnvParams
+) -> jax.Array:
     """s^e(t): all UAVs' locations and the last eavesdropping rates R_e, S_e (Sec. IV-B). -> [2(Z+1)+Q+Z+1]."""
-    pos = jnp.concatenate([(uav_pos * params.uav_mask[:, None]).reshape(-1), ea_pos]) / params.area_size
-    rates = jnp.concatenate([rate_gu_e, rate_uu_e]) / params.rate_scale  # padding: 0 (sends nothing)
+    pos = (
+        jnp.concatenate([(uav_pos * params.uav_mask[:, None]).reshape(-1), ea_pos])
+        / params.area_size
+    )
+    rates = (
+        jnp.concatenate([rate_gu_e, rate_uu_e]) / params.rate_scale
+    )  # padding: 0 (sends nothing)
     t = jnp.reshape(time / params.max_steps_in_episode, (1,)).astype(jnp.float32)
     return jnp.concatenate([pos, rates, t])
 
 
-def learned(apply_fn, follower_params, obs, ea_pos, params: EnvParams) -> tuple[jax.Array, jax.Array]:
+def learned(
+    apply_fn, follower_params, obs, ea_pos, params: EnvParams
+) -> tuple[jax.Array, jax.Array]:
     """A learned policy: ``apply_fn(follower_params, obs) -> move [2]`` (x t_f v_m per axis).
 
     -> (new position [2], speeding [] 0/1: the requested move exceeded t_f v_m, as r_v [I-8]).

@@ -28,7 +28,12 @@ class Environment(ABC):
         truncated = self.is_truncated(state_st, params)
         done = jnp.logical_or(terminated, truncated)
         obs, state = self.auto_reset(done, key_reset, params, obs_st, state_st)
-        info = {**info, "terminated": terminated, "truncated": truncated, "final_observation": obs_st}
+        info = {
+            **info,
+            "terminated": terminated,
+            "truncated": truncated,
+            "final_observation": obs_st,
+        }
         return obs, state, reward, terminated, truncated, info
 
     def auto_reset(self, done: jax.Array, key: jax.Array, params: Any, obs: Any, state: Any):
@@ -57,9 +62,13 @@ class Environment(ABC):
 
             def nobody():
                 spread = lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *x.shape))  # noqa: E731
-                return jax.tree.map(spread, obs, in_batched[3]), jax.tree.map(spread, state, in_batched[4])
+                return jax.tree.map(spread, obs, in_batched[3]), jax.tree.map(
+                    spread, state, in_batched[4]
+                )
 
-            out = jax.lax.cond(jnp.any(done), lambda: everyone(done, key, params, obs, state), nobody)
+            out = jax.lax.cond(
+                jnp.any(done), lambda: everyone(done, key, params, obs, state), nobody
+            )
             return out, jax.tree.map(lambda _: True, out)
 
         return reset_batch(done, key, params, obs, state)

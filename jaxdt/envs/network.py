@@ -47,17 +47,25 @@ class SlotOutcome:
     secure_throughput: jax.Array  # U(t) (15)
 
 
-def link_gains(uav_pos, ea_pos, params: EnvParams, bs_pos) -> tuple[jax.Array, jax.Array, jax.Array]:
+def link_gains(
+    uav_pos, ea_pos, params: EnvParams, bs_pos
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """LoS gains that depend only on positions: u2f [Z, F], u2e [Z], (jamming uses u2e too).
 
     uav_pos [Z, 2], ea_pos [2], bs_pos [2]. UAV->BS uses the same LoS law with the BS mast height.
     """
     to_uav = physics.u2u_gain(uav_pos, uav_pos, 0.0, params.ref_gain_db, params.alpha_u2u)
     to_bs = physics.u2u_gain(
-        uav_pos, bs_pos[None, :], params.altitude - params.bs_height, params.ref_gain_db, params.alpha_u2u
+        uav_pos,
+        bs_pos[None, :],
+        params.altitude - params.bs_height,
+        params.ref_gain_db,
+        params.alpha_u2u,
     )
     u2f = jnp.concatenate([to_bs, to_uav], axis=1)
-    u2e = physics.u2u_gain(uav_pos, ea_pos[None, :], 0.0, params.ref_gain_db, params.alpha_u2u)[:, 0]
+    u2e = physics.u2u_gain(uav_pos, ea_pos[None, :], 0.0, params.ref_gain_db, params.alpha_u2u)[
+        :, 0
+    ]
     return u2f, u2e
 
 
@@ -112,10 +120,14 @@ def eavesdropper_side(plan: LeaderPlan, jam, g2e, u2e, params: EnvParams):
     jamming = physics.jamming_at_eavesdropper(jam, u2e, p_jam)
     rate_gu_e = physics.eavesdropper_gu_rates(plan.x, g2e, jamming, p_gu, noise, bw)
     rate_uu_e = physics.eavesdropper_u2u_rates(plan.phi, u2e, jamming, p_uav, noise, bw)
-    leak_gu = physics.leaked(jnp.sum(plan.collected, axis=0), jnp.sum(plan.rate_gu, axis=0), rate_gu_e)
+    leak_gu = physics.leaked(
+        jnp.sum(plan.collected, axis=0), jnp.sum(plan.rate_gu, axis=0), rate_gu_e
+    )
     tail = (1,) * (u2e.ndim - 1)
     link = jnp.sum(plan.rate_uu, axis=1)
-    leak_uav = physics.leaked(plan.sent.reshape(plan.sent.shape + tail), link.reshape(link.shape + tail), rate_uu_e)
+    leak_uav = physics.leaked(
+        plan.sent.reshape(plan.sent.shape + tail), link.reshape(link.shape + tail), rate_uu_e
+    )
     return rate_gu_e, rate_uu_e, leak_gu, leak_uav
 
 
@@ -132,7 +144,9 @@ def run_slot(
     queue [Q] W_q(t); buffer [Z] D_z(t); arrivals [Q] d_q (Mbit).
     """
     plan = leader_side(queue, buffer, dec, ch.g2u, ch.u2f, params)
-    rate_gu_e, rate_uu_e, leak_gu, leak_uav = eavesdropper_side(plan, dec.jam, ch.g2e, ch.u2e, params)
+    rate_gu_e, rate_uu_e, leak_gu, leak_uav = eavesdropper_side(
+        plan, dec.jam, ch.g2e, ch.u2e, params
+    )
     # accounting: (11)-(15)
     new_buffer, dropped = physics.uav_buffer_update(
         plan.after_collection, plan.sent, plan.relayed_in, params.uav_buffer_mbit

@@ -28,6 +28,7 @@ from jaxdt.envs.world import (
     world_for_episode,
 )
 
+# a table: one row per line reads better than one item per line
 INFO_KEYS = (
     "throughput", "eavesdropped", "secure_throughput", "generated", "collected", "delivered",
     "dropped", "queued", "buffered", "penalty_collision", "penalty_speed",
@@ -35,6 +36,7 @@ INFO_KEYS = (
 
 
 # ScenarioConfig fields that fix array shapes or code paths (the rest are data in EnvParams)
+# a table: one row per line reads better than one item per line
 STATIC_FIELDS = (
     "num_gus", "num_uavs", "follower", "ea_rings", "ea_angles", "ea_refine", "shadow_features",
     "num_hotspots", "observation",
@@ -80,7 +82,9 @@ class SecureUAV(Environment):
     def __init__(self, cfg: ScenarioConfig | None = None, follower_apply: Callable | None = None):
         self.cfg = cfg or ScenarioConfig()
         if self.cfg.follower == "learned" and follower_apply is None:
-            raise ValueError("follower='learned' needs follower_apply=fn(follower_params, obs) -> move [2]")
+            raise ValueError(
+                "follower='learned' needs follower_apply=fn(follower_params, obs) -> move [2]"
+            )
         self.follower_apply = follower_apply
 
     # jit treats the env as a static argument: hash/eq by configuration
@@ -88,7 +92,10 @@ class SecureUAV(Environment):
         return hash((type(self), self.cfg, self.follower_apply))
 
     def __eq__(self, other: Any) -> bool:
-        return type(self) is type(other) and (self.cfg, self.follower_apply) == (other.cfg, other.follower_apply)
+        return type(self) is type(other) and (self.cfg, self.follower_apply) == (
+            other.cfg,
+            other.follower_apply,
+        )
 
     @property
     def name(self) -> str:
@@ -135,7 +142,9 @@ class SecureUAV(Environment):
         world = world_for_episode(k_world, self.cfg, params)
         bs = bs_position(params)
         # LE-UAVs take off near the BS; the EA-UAV starts somewhere in the middle of the area.
-        uav_pos = eavesdropper.clip_to_area(bs + rng.uniform(k_uav, (z, 2)) * 0.1 * params.area_size, params)
+        uav_pos = eavesdropper.clip_to_area(
+            bs + rng.uniform(k_uav, (z, 2)) * 0.1 * params.area_size, params
+        )
         ea_pos = (0.25 + 0.5 * jax.random.uniform(k_ea, (2,))) * params.area_size
         state = EnvState(
             time=jnp.asarray(0, jnp.int32),
@@ -154,12 +163,16 @@ class SecureUAV(Environment):
     def sample_exogenous(self, key: jax.Array, state: EnvState, params: EnvParams) -> Exogenous:
         k_f, k_a = jax.random.split(key)
         q, z = self.cfg.num_gus, self.cfg.num_uavs
-        arrivals = sample_arrivals(k_a, self.arrival_rate(state, params), params, max_arrivals(self.cfg))
+        arrivals = sample_arrivals(
+            k_a, self.arrival_rate(state, params), params, max_arrivals(self.cfg)
+        )
         # Materialise the draws: otherwise XLA fuses the normals' transform into the consumers of
         # their transposed [Q, Z, 2] layout (the channel gains), an unvectorised loop (measured
         # much faster with the barrier; docs/PERFORMANCE.md). Materialised as receiver-major
         # planes; the [Q, Z, 2] view below is only indexing, which XLA folds into the consumers.
-        (re, im), arrivals = jax.lax.optimization_barrier((link_fading_normals(k_f, q, z), arrivals))
+        (re, im), arrivals = jax.lax.optimization_barrier(
+            (link_fading_normals(k_f, q, z), arrivals)
+        )
         return Exogenous(
             fading_uav=jnp.stack([re[:z].T, im[:z].T], axis=-1),
             fading_ea=jnp.stack([re[z], im[z]], axis=-1),
@@ -194,7 +207,13 @@ class SecureUAV(Environment):
             axis=0,
         )
         gain, gain_db = physics.g2u_gain(
-            rx, state.world.gu_pos, shadow, fading, params.altitude, params.ref_gain_db, params.alpha_g2u
+            rx,
+            state.world.gu_pos,
+            shadow,
+            fading,
+            params.altitude,
+            params.ref_gain_db,
+            params.alpha_g2u,
         )
         u2f, u2e = network.link_gains(uav_pos, ea_pos, params, bs_position(params))
         ch = network.Channels(g2u=gain[:-1], g2e=gain[-1], u2f=u2f, u2e=u2e)
@@ -258,7 +277,9 @@ class SecureUAV(Environment):
         }
         return new_state, out, extras
 
-    def follow(self, state: EnvState, uav_pos, dec: actions.Decoded, params: EnvParams, bs, exo=None):
+    def follow(
+        self, state: EnvState, uav_pos, dec: actions.Decoded, params: EnvParams, bs, exo=None
+    ):
         """The EA-UAV's move after the leaders committed theirs.
 
         -> (position [2], mismatch [], speeding [] 0/1). Scripted and best-response followers
@@ -268,7 +289,15 @@ class SecureUAV(Environment):
         kind = self.cfg.follower
         if kind == "best_response":
             pos = eavesdropper.best_response(
-                self.cfg, state.world, state.ea_pos, uav_pos, state.queue, state.buffer, dec, params, bs
+                self.cfg,
+                state.world,
+                state.ea_pos,
+                uav_pos,
+                state.queue,
+                state.buffer,
+                dec,
+                params,
+                bs,
             )
             return pos, zero, zero
         if kind == "static":
@@ -280,7 +309,9 @@ class SecureUAV(Environment):
         obs = eavesdropper.follower_observation(
             uav_pos, state.ea_pos, state.rate_gu_e, state.rate_uu_e, state.time, params
         )
-        pos, speeding = eavesdropper.learned(self.follower_apply, params.follower_params, obs, state.ea_pos, params)
+        pos, speeding = eavesdropper.learned(
+            self.follower_apply, params.follower_params, obs, state.ea_pos, params
+        )
         return pos, zero, speeding
 
     # --- observation ---------------------------------------------------------------------------
@@ -296,10 +327,15 @@ class SecureUAV(Environment):
         noise = physics.dbm_to_watt(params.noise_dbm)
         bw = params.bandwidth_hz
         uav = params.uav_mask
-        r = physics.rate_mbps(p_gu * physics.db_to_linear(state.g2u_db), noise, bw) * params.gu_mask[:, None]
+        r = (
+            physics.rate_mbps(p_gu * physics.db_to_linear(state.g2u_db), noise, bw)
+            * params.gu_mask[:, None]
+        )
         r = r * uav[None, :]
         u2f, _ = network.link_gains(state.uav_pos, state.ea_pos, params, bs_position(params))
-        s = physics.rate_mbps(p_uav * u2f, noise, bw) * (1.0 - jnp.eye(*u2f.shape, k=1))  # no self-links
+        s = physics.rate_mbps(p_uav * u2f, noise, bw) * (
+            1.0 - jnp.eye(*u2f.shape, k=1)
+        )  # no self-links
         s = s * uav[:, None] * jnp.concatenate([jnp.ones((1,)), uav])[None, :]
         parts = [
             (state.uav_pos * uav[:, None]).reshape(-1) / params.area_size,
@@ -311,7 +347,10 @@ class SecureUAV(Environment):
         ]
         if self.cfg.observation == "ideal":
             rate = self.arrival_rate(state, params) * params.packet_mbit
-            parts += [state.queue / params.uav_buffer_mbit, rate * params.gu_mask / params.rate_scale]
+            parts += [
+                state.queue / params.uav_buffer_mbit,
+                rate * params.gu_mask / params.rate_scale,
+            ]
         return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
 
 
@@ -332,7 +371,9 @@ def link_fading_normals(key: jax.Array, num_gus: int, num_uavs: int) -> tuple[ja
     so the draws are prefix-consistent in both Q and Z: an env padded to more GUs or UAVs sees
     the same channels on its real links as the unpadded one [I-18].
     """
-    rows = jnp.concatenate([jnp.arange(num_uavs, dtype=jnp.uint32), jnp.full((1,), EA_ROW, jnp.uint32)])
+    rows = jnp.concatenate(
+        [jnp.arange(num_uavs, dtype=jnp.uint32), jnp.full((1,), EA_ROW, jnp.uint32)]
+    )
     return rng.pair_normals(key, rows, num_gus)
 
 

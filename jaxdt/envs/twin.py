@@ -53,7 +53,10 @@ class TwinUAV(SecureUAV):
         return hash((type(self), self.cfg, self.sample_posterior))
 
     def __eq__(self, other) -> bool:
-        return type(self) is type(other) and (self.cfg, self.sample_posterior) == (other.cfg, other.sample_posterior)
+        return type(self) is type(other) and (self.cfg, self.sample_posterior) == (
+            other.cfg,
+            other.sample_posterior,
+        )
 
     @property
     def name(self) -> str:
@@ -66,7 +69,9 @@ class TwinUAV(SecureUAV):
         if twin is not None:  # weights as float32 arrays: a Python float would be another jit key
             f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
             twin = twin.replace(
-                channel_weight=f32(twin.channel_weight), motion_weight=f32(twin.motion_weight), kappa=f32(twin.kappa)
+                channel_weight=f32(twin.channel_weight),
+                motion_weight=f32(twin.motion_weight),
+                kappa=f32(twin.kappa),
             )
         return params.replace(world=blank, twin=twin)
 
@@ -89,7 +94,9 @@ class TwinUAV(SecureUAV):
         gain_db, var = models.query_channel(params.twin.channel, rx)  # [Q, R], [R]
         gain_db = gain_db.T  # receiver-major [R, Q], as physics (the map's own layout: no copy)
         if self.sample_posterior:
-            normals = jnp.concatenate([exo.fading_uav[..., 0], exo.fading_ea[:, :1]], axis=1).T  # [R, Q]
+            normals = jnp.concatenate(
+                [exo.fading_uav[..., 0], exo.fading_ea[:, :1]], axis=1
+            ).T  # [R, Q]
             sd = jnp.sqrt(var)[:, None] * params.twin.channel.y_std[None, :]
             gain_db = gain_db + sd * normals
         gain = physics.db_to_linear(gain_db)
@@ -113,7 +120,9 @@ class TwinUAV(SecureUAV):
         return super().sample_exogenous(k_rest, state, params).replace(arrivals=arrivals)
 
     def follow(self, state: EnvState, uav_pos, dec, params: EnvParams, bs, exo=None):
-        disp, var = models.predict_motion(params.twin.motion, state.ea_pos, uav_pos, params.area_size)
+        disp, var = models.predict_motion(
+            params.twin.motion, state.ea_pos, uav_pos, params.area_size
+        )
         if self.sample_posterior:
             # injected normals the channel draw does not use (it takes the [..., 0] parts)
             z = jnp.stack([exo.fading_uav[0, 0, 1], exo.fading_ea[0, 1]])

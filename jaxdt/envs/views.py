@@ -104,7 +104,9 @@ class LeaderView(_View):
     def default_params(self) -> EnvParams:
         return self.game.default_params
 
-    def make_params(self, cfg: ScenarioConfig | None = None, follower_params: Any = None) -> EnvParams:
+    def make_params(
+        self, cfg: ScenarioConfig | None = None, follower_params: Any = None
+    ) -> EnvParams:
         """EnvParams of ``cfg`` (default: the view's) holding the follower's policy parameters."""
         base = self.game.make_params((cfg or self.cfg).replace(follower="learned"))
         return base.replace(follower_params=follower_params)
@@ -178,7 +180,9 @@ class FollowerView(_View):
     def default_params(self) -> FollowerParams:
         return FollowerParams(game=self.game.default_params)
 
-    def make_params(self, cfg: ScenarioConfig | None = None, leader_params: Any = None) -> FollowerParams:
+    def make_params(
+        self, cfg: ScenarioConfig | None = None, leader_params: Any = None
+    ) -> FollowerParams:
         game = self.game.make_params((cfg or self.cfg).replace(follower="learned"))
         return FollowerParams(game=game, leader_params=leader_params)
 
@@ -192,7 +196,9 @@ class FollowerView(_View):
     def obs_size(self) -> int:
         return follower_obs_size(self.cfg)
 
-    def commit_leader(self, key: jax.Array, game_state: EnvState, params: FollowerParams) -> FollowerState:
+    def commit_leader(
+        self, key: jax.Array, game_state: EnvState, params: FollowerParams
+    ) -> FollowerState:
         """The LE-UAVs choose the coming slot's action from s^l of ``game_state``."""
         obs_l = self.game.get_obs(game_state, params.game)
         action = self.act(params.leader_params, obs_l, key)
@@ -207,7 +213,9 @@ class FollowerView(_View):
         state = self.commit_leader(jax.random.fold_in(key, 1), game_state, params)
         return self.get_obs(state, params), state
 
-    def step_env(self, key: jax.Array, state: FollowerState, action: jax.Array, params: FollowerParams):
+    def step_env(
+        self, key: jax.Array, state: FollowerState, action: jax.Array, params: FollowerParams
+    ):
         """The env's slot with ``key`` (the committed leader action, this move); then the leaders
         commit the next slot's action from ``fold_in(key, 1)``."""
         game_params = params.game.replace(follower_params=jnp.asarray(action, jnp.float32))

@@ -84,6 +84,7 @@ def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Ar
     (k (k-1)): the serial pmf(k-1) rate / k made each GU wait on a multiply and a divide per term.
     Both measured faster under vmap than a rolled loop and one chain (docs/PERFORMANCE.md).
     """
+
     def body(k, carry):
         pmf, cdf, count = carry
         pmf = pmf * rate / k  # pmf(k) = pmf(k-1) rate / k
@@ -92,7 +93,9 @@ def poisson_inverse_cdf(u: jax.Array, rate: jax.Array, max_count: int) -> jax.Ar
 
     pmf = jnp.exp(-rate)
     if max_count > FULL_UNROLL:
-        return jax.lax.fori_loop(1, max_count, body, (pmf, pmf, (pmf < u).astype(jnp.float32)), unroll=8)[2]
+        return jax.lax.fori_loop(
+            1, max_count, body, (pmf, pmf, (pmf < u).astype(jnp.float32)), unroll=8
+        )[2]
     # static loops over the support, not over GUs or envs
     pmfs = [pmf, pmf * rate]
     rate2 = rate * rate
@@ -114,7 +117,9 @@ def max_arrivals(cfg: ScenarioConfig) -> int:
     return int(peak + 8.0 * peak**0.5 + 10.0)
 
 
-def sample_arrivals(key: jax.Array, rate: jax.Array, params: EnvParams, max_count: int) -> jax.Array:
+def sample_arrivals(
+    key: jax.Array, rate: jax.Array, params: EnvParams, max_count: int
+) -> jax.Array:
     """d_q in (12): Poisson(lambda_q) packets of ``packet_mbit`` each. -> [Q] Mbit."""
     u = jax.random.uniform(key, rate.shape)
     return poisson_inverse_cdf(u, rate, max_count) * params.packet_mbit
@@ -131,6 +136,12 @@ def fading_free_gain_db(world: World, rx_pos: jax.Array, params: EnvParams) -> j
     map estimates. -> [R, Q]."""
     shadow = g2u_shadowing(world, rx_pos)
     _, gain_db = physics.g2u_gain(
-        rx_pos, world.gu_pos, shadow, jnp.ones_like(shadow), params.altitude, params.ref_gain_db, params.alpha_g2u
+        rx_pos,
+        world.gu_pos,
+        shadow,
+        jnp.ones_like(shadow),
+        params.altitude,
+        params.ref_gain_db,
+        params.alpha_g2u,
     )
     return gain_db

@@ -24,16 +24,27 @@ mean_ci = stats.mean_ci  # the experiments' seeds -> mean and 95% CI (scipy's t)
 _SLAM_RUNS: dict = {}
 
 
-def slam_batch(cfg: slam.SlamConfig, seeds: int, methods=None, scenarios=None, cache_dir=None,
-               variants=None) -> slam.SlamResult:
+def slam_batch(
+    cfg: slam.SlamConfig, seeds: int, methods=None, scenarios=None, cache_dir=None, variants=None
+) -> slam.SlamResult:
     """``slam.run(cfg, seeds, methods, scenarios, variants=)``: one batched program for every
     seed, method and variant, memoised within the process. With ``cache_dir`` the batch
     checkpoints every round under it and a stopped experiment resumes the batch in flight from
     its last round."""
-    what = (repr(cfg), seeds, None if methods is None else tuple(methods), repr(scenarios), repr(variants))
+    what = (
+        repr(cfg),
+        seeds,
+        None if methods is None else tuple(methods),
+        repr(scenarios),
+        repr(variants),
+    )
     if what not in _SLAM_RUNS:
         kwargs = {}
-        if cache_dir is not None and cfg.method != "ideal-ppo" and (methods is None or "ideal-ppo" not in methods):
+        if (
+            cache_dir is not None
+            and cfg.method != "ideal-ppo"
+            and (methods is None or "ideal-ppo" not in methods)
+        ):
             ckpt = pathlib.Path(cache_dir) / f"slam-{cache_key(what)}"
             kwargs = {"checkpoint_dir": ckpt, "resume": slam.has_checkpoint(ckpt)}
         if variants is not None:
@@ -45,6 +56,7 @@ def slam_batch(cfg: slam.SlamConfig, seeds: int, methods=None, scenarios=None, c
 # the modules whose code decides a run's numbers; a cached result is reused only while they are
 # unchanged. The experiments' own code (deployment, seeds, sweeps) counts too; only plots.py, which
 # draws cached numbers and never computes them, is left out so that restyling a figure keeps the cache.
+# a table: one row per line reads better than one item per line
 _MODEL_CODE = (
     "config.py", "physics.py", "rng.py", "rollout.py", "slam", "sweep.py", "parallel.py", "envs", "rl", "twin",
     "experiments",
@@ -73,7 +85,9 @@ def cache_key(what: Any) -> str:
     return hashlib.sha256(f"{model_fingerprint()}|{what!r}".encode()).hexdigest()[:24]
 
 
-def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict | None]) -> dict | None:
+def cached(
+    cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict | None]
+) -> dict | None:
     """``compute()``, stored as JSON under ``cache_dir`` keyed by ``repr(what)`` and the model code's
     fingerprint: a long experiment that is stopped resumes where it was, and a changed model
     never reuses stale numbers. ``cache_dir=None``: no cache."""
@@ -91,7 +105,9 @@ def cached(cache_dir: pathlib.Path | None, what: Any, compute: Callable[[], dict
     return result
 
 
-def evaluate_run(cfg: slam.SlamConfig, checkpoint: pathlib.Path, slots: int = 200, seed: int = 123) -> dict:
+def evaluate_run(
+    cfg: slam.SlamConfig, checkpoint: pathlib.Path, slots: int = 200, seed: int = 123
+) -> dict:
     """Deploy a saved run's policy in the real env (fresh key) and summarise it."""
     obs_kind = "ideal" if cfg.method == "ideal-ppo" else "partial"
     env, params = jaxdt.make("SecureUAV-v0", observation=obs_kind, **cfg.scenario)

@@ -40,7 +40,11 @@ def interactions_to_reach(history: dict, level: float, window: int = 3) -> float
     """First interaction count at which the trailing mean reaches ``level`` (NaN if never)."""
     smooth = trailing_mean(history["secure_throughput"], window)
     hit = smooth >= level
-    return float(np.asarray(history["interactions"], float)[np.argmax(hit)]) if hit.any() else float("nan")
+    return (
+        float(np.asarray(history["interactions"], float)[np.argmax(hit)])
+        if hit.any()
+        else float("nan")
+    )
 
 
 def twin_fidelity(run, cfg, slots: int = 200, seed: int = 99) -> dict:
@@ -59,18 +63,27 @@ def twin_fidelity(run, cfg, slots: int = 200, seed: int = 99) -> dict:
     pts = jax.random.uniform(key, (1024, 2)) * params.area_size
     true_db = fading_free_gain_db(params.world, pts, params).T  # [Q, P], as the twin's map
     pred_db, _ = models.query_channel(twin.channel, pts)
-    true_rate = jnp.mean(jax.vmap(lambda t: arrival_rate(params.world, t, params))(
-        jnp.arange(env.cfg.episode_length)), axis=0)  # fmt: skip
+    true_rate = jnp.mean(
+        jax.vmap(lambda t: arrival_rate(params.world, t, params))(
+            jnp.arange(env.cfg.episode_length)
+        ),
+        axis=0,
+    )
     act = ppo.make_policy_act(cfg.ppo_config(cfg.twin_timesteps), env, params)
     policy = run.policy["actor"]
     real = rollout.deploy_traces(env, params, act, policy, key, slots)
     twin_env = TwinUAV(env.cfg)
-    sim = rollout.deploy_traces(twin_env, twin_env.make_params(env.cfg, twin), act, policy, key, slots)
+    sim = rollout.deploy_traces(
+        twin_env, twin_env.make_params(env.cfg, twin), act, policy, key, slots
+    )
     # EA motion on the real slots just deployed: predict each step from the previous position
     ea_prev = np.concatenate([real["ea_pos"][:1], real["ea_pos"][:-1]])
     pred = jax.vmap(lambda e, u: models.predict_motion(twin.motion, e, u, params.area_size)[0])(
-        jnp.asarray(ea_prev[1:]), jnp.asarray(real["uav_pos"][1:]))  # fmt: skip
-    motion_err = np.linalg.norm(np.asarray(ea_prev[1:] + np.asarray(pred)) - real["ea_pos"][1:], axis=1)
+        jnp.asarray(ea_prev[1:]), jnp.asarray(real["uav_pos"][1:])
+    )
+    motion_err = np.linalg.norm(
+        np.asarray(ea_prev[1:] + np.asarray(pred)) - real["ea_pos"][1:], axis=1
+    )
     r_real, r_twin = float(real["secure_throughput"].mean()), float(sim["secure_throughput"].mean())
     return {
         "channel_relative_error": float(models.relative_error(true_db, pred_db)),

@@ -106,14 +106,21 @@ def training_curves(histories, path: pathlib.Path) -> pathlib.Path:
     label = f"{method}, real env (n={len(hs)})"
     mean, half = mean_ci([h["secure_throughput"] for h in hs])
     band(axes[0], first["interactions"], mean, half, label, COLORS.get(method))
-    axes[0].set(xlabel="real interactions", ylabel="secure throughput (Mbit/slot)",
-                title=f"{method}: training deployments")  # fmt: skip
+    axes[0].set(
+        xlabel="real interactions",
+        ylabel="secure throughput (Mbit/slot)",
+        title=f"{method}: training deployments",
+    )
     axes[0].legend()
     if has_err:
         mean, half = mean_ci([h["channel_error_db"] for h in hs])
         samples = np.mean([h["samples"] for h in hs], axis=0)
         band(axes[1], samples, mean, half, f"twin vs real channel (n={len(hs)})")
-        axes[1].set(xlabel="|M| (fusion-buffer samples)", ylabel="channel-map error (dB)", title="twin fidelity")
+        axes[1].set(
+            xlabel="|M| (fusion-buffer samples)",
+            ylabel="channel-map error (dB)",
+            title="twin fidelity",
+        )
         axes[1].legend()
     return save(fig, path)
 

@@ -130,11 +130,16 @@ def render_readme(results: list[tuple[str, dict]]) -> str:
     for _, data in results:
         for c in data.get("claims", []):
             d = _decimals(data, c)
-            rows.append([
-                c.get("claim", ""), c.get("paper", ""),
-                f"{c.get('a', '')} − {c.get('b', '')}: {diff_cell(c, d)}",
-                str(c.get("n", "")), verdict_cell(c, d), f"`{short_commit(data)}`",
-            ])  # fmt: skip
+            rows.append(
+                [
+                    c.get("claim", ""),
+                    c.get("paper", ""),
+                    f"{c.get('a', '')} − {c.get('b', '')}: {diff_cell(c, d)}",
+                    str(c.get("n", "")),
+                    verdict_cell(c, d),
+                    f"`{short_commit(data)}`",
+                ]
+            )
     header = ["claim", "paper", "ours: paired difference ± 95% CI", "n", "verdict", "commit"]
     return "\n".join(_table(header, rows))
 
@@ -163,10 +168,14 @@ def render_experiment(name: str, data: dict) -> str:
         rows = []
         for method, entry in methods.items():
             ev = entry.get("eval", {})
-            rows.append([
-                method, mean_pm(ev.get("greedy"), d), mean_pm(ev.get("sampled"), d),
-                mean_pm(ev.get("gap"), d),
-            ])  # fmt: skip
+            rows.append(
+                [
+                    method,
+                    mean_pm(ev.get("greedy"), d),
+                    mean_pm(ev.get("sampled"), d),
+                    mean_pm(ev.get("gap"), d),
+                ]
+            )
         lines += _table(["method", "greedy", "sampled", "greedy − sampled"], rows)
     claims = data.get("claims", [])
     if claims:
@@ -174,16 +183,34 @@ def render_experiment(name: str, data: dict) -> str:
         rows = []
         for c in claims:
             dc = _decimals(data, c)
-            rows.append([
-                c.get("claim", ""), c.get("paper", ""), c.get("a", ""), c.get("b", ""),
-                c.get("metric", ""), num(c.get("diff_mean"), dc, sign=True),
-                num(c.get("diff_ci95"), dc), p_value(c.get("p_value")), str(c.get("n", "")),
-                str(c.get("verdict", "")), num(c.get("min_detectable_effect"), dc),
-            ])  # fmt: skip
+            rows.append(
+                [
+                    c.get("claim", ""),
+                    c.get("paper", ""),
+                    c.get("a", ""),
+                    c.get("b", ""),
+                    c.get("metric", ""),
+                    num(c.get("diff_mean"), dc, sign=True),
+                    num(c.get("diff_ci95"), dc),
+                    p_value(c.get("p_value")),
+                    str(c.get("n", "")),
+                    str(c.get("verdict", "")),
+                    num(c.get("min_detectable_effect"), dc),
+                ]
+            )
         header = [
-            "claim", "paper", "a", "b", "metric", "a − b", "95% CI ±", "p", "n", "verdict",
+            "claim",
+            "paper",
+            "a",
+            "b",
+            "metric",
+            "a − b",
+            "95% CI ±",
+            "p",
+            "n",
+            "verdict",
             "min. detectable effect",
-        ]  # fmt: skip
+        ]
         lines += _table(header, rows)
     return "\n".join(lines)
 
@@ -262,9 +289,13 @@ def check(
             continue
         if current != body.strip("\n"):
             diff = difflib.unified_diff(
-                current.splitlines(), body.strip("\n").splitlines(),
-                fromfile=f"{path} (committed)", tofile=f"{path} (from JSON)", lineterm="", n=0,
-            )  # fmt: skip
+                current.splitlines(),
+                body.strip("\n").splitlines(),
+                fromfile=f"{path} (committed)",
+                tofile=f"{path} (from JSON)",
+                lineterm="",
+                n=0,
+            )
             problems.append("\n".join(diff))
     return problems
 

@@ -24,8 +24,15 @@ SCHEMES = ("mode_switching", "fixed_jamming", "no_jamming")
 
 def base_config(quick: bool) -> slam.SlamConfig:
     if quick:
-        return slam.SlamConfig(rounds=2, deploy_slots=30, twin_timesteps=3200, gp_steps=10, grid_size=16,
-                               ppo={"num_envs": 32, "num_steps": 50, "num_minibatches": 4}, log=False)  # fmt: skip
+        return slam.SlamConfig(
+            rounds=2,
+            deploy_slots=30,
+            twin_timesteps=3200,
+            gp_steps=10,
+            grid_size=16,
+            ppo={"num_envs": 32, "num_steps": 50, "num_minibatches": 4},
+            log=False,
+        )
     return slam.SlamConfig(rounds=8, deploy_slots=100, twin_timesteps=100_000)
 
 
@@ -34,7 +41,9 @@ def base_config(quick: bool) -> slam.SlamConfig:
 _TRACES: dict = {}
 
 
-def train_and_trace(base: slam.SlamConfig, seeds: int, slots: int, cache_dir=None) -> dict[str, list[dict]]:
+def train_and_trace(
+    base: slam.SlamConfig, seeds: int, slots: int, cache_dir=None
+) -> dict[str, list[dict]]:
     """DT-RPPO under every scheme and seed in one batched program (the schemes are data: a
     variant each), then each final policy deployed for ``slots`` real slots (one vmapped
     program). -> {scheme: [traces per seed]}."""
@@ -43,13 +52,21 @@ def train_and_trace(base: slam.SlamConfig, seeds: int, slots: int, cache_dir=Non
         variants = [{"jam_scheme": s} for s in SCHEMES]
         res = common.slam_batch(base, seeds, ["dt-rppo"], variants=variants, cache_dir=cache_dir)
         env, _ = jaxdt.make("SecureUAV-v0", **base.scenario)
-        params = jax.tree.map(lambda *xs: jax.numpy.stack(xs), *[
-            env.make_params(base.scenario_config().replace(**v)) for v in res.variants])  # fmt: skip
+        params = jax.tree.map(
+            lambda *xs: jax.numpy.stack(xs),
+            *[env.make_params(base.scenario_config().replace(**v)) for v in res.variants],
+        )
         act = ppo.make_policy_act(base.ppo_config(base.twin_timesteps), env, env.default_params)
         keys = jax.numpy.stack([jax.random.PRNGKey(1000 + s) for s in res.seeds])
         tr = rollout.deploy_traces_batch(env, params, act, res.policy["actor"], keys, slots)
-        _TRACES[memo] = {s: [jax.tree.map(lambda a, i=i: a[i], tr) for i in range(len(res))
-                             if res.variants[i]["jam_scheme"] == s] for s in SCHEMES}  # fmt: skip
+        _TRACES[memo] = {
+            s: [
+                jax.tree.map(lambda a, i=i: a[i], tr)
+                for i in range(len(res))
+                if res.variants[i]["jam_scheme"] == s
+            ]
+            for s in SCHEMES
+        }
     return _TRACES[memo]
 
 
@@ -73,15 +90,25 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
         for s, trs in traces.items():
             mean, half = common.mean_ci([cumulative_average(t["reward"]) for t in trs])
             plots.band(ax, np.arange(1, slots + 1), mean, half, s, plots.COLORS[s])
-            result[s] = {"cumulative_average_reward": mean, "ci95": half, "final": float(mean[-1]),
-                         "secure_throughput": float(np.mean([t["secure_throughput"].mean() for t in trs])),
-                         "jamming_fraction": float(np.mean([t["jam"].mean() for t in trs]))}  # fmt: skip
-        ax.set(xlabel="time slot", ylabel="cumulative average reward", title="Jamming schemes (DT-RPPO)")
+            result[s] = {
+                "cumulative_average_reward": mean,
+                "ci95": half,
+                "final": float(mean[-1]),
+                "secure_throughput": float(np.mean([t["secure_throughput"].mean() for t in trs])),
+                "jamming_fraction": float(np.mean([t["jam"].mean() for t in trs])),
+            }
+        ax.set(
+            xlabel="time slot",
+            ylabel="cumulative average reward",
+            title="Jamming schemes (DT-RPPO)",
+        )
         ax.legend()
     elif name == "uav-throughput":
         fig, axes = plots.plt.subplots(1, 2, figsize=(11, 4), sharey=True)
         for ax, (s, trs) in zip(axes, traces.items()):
-            per_uav = np.stack([cumulative_average(t["per_uav_to_bs"].T) for t in trs])  # [seeds, Z, T]
+            per_uav = np.stack(
+                [cumulative_average(t["per_uav_to_bs"].T) for t in trs]
+            )  # [seeds, Z, T]
             ea = np.stack([cumulative_average(t["eavesdropped"]) for t in trs])
             for z in range(per_uav.shape[1]):
                 mean, half = common.mean_ci(per_uav[:, z])
@@ -89,8 +116,11 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
             mean, half = common.mean_ci(ea)
             plots.band(ax, np.arange(1, slots + 1), mean, half, "EA-UAV", "k")
             ax.set(xlabel="time slot", title=s)
-            result[s] = {"ea_final": float(mean[-1]), "ea_ci95": float(half[-1]),
-                         "per_uav_final": per_uav[:, :, -1].mean(0)}  # fmt: skip
+            result[s] = {
+                "ea_final": float(mean[-1]),
+                "ea_ci95": float(half[-1]),
+                "per_uav_final": per_uav[:, :, -1].mean(0),
+            }
         axes[0].set_ylabel("cumulative average throughput (Mbit/slot)")
         axes[0].legend()
     else:  # trajectories
@@ -113,11 +143,17 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
                 if hop < 0:
                     continue
                 dst = bs if hop == 0 else last[hop - 1]
-                ax.annotate("", dst, last[z], arrowprops={"arrowstyle": "->", "color": "tab:purple"})
+                ax.annotate(
+                    "", dst, last[z], arrowprops={"arrowstyle": "->", "color": "tab:purple"}
+                )
             ax.plot([bs[0]], [bs[1]], "^", ms=10, color="tab:purple", label="BS")
             ax.set(title=f"{s} (x = jamming)", xlim=(0, area), ylim=(0, area), aspect="equal")
-            result[s] = {"uav_pos": t["uav_pos"][:span], "ea_pos": e, "jam": t["jam"][:span],
-                         "next_hop": t["next_hop"][:span]}  # fmt: skip
+            result[s] = {
+                "uav_pos": t["uav_pos"][:span],
+                "ea_pos": e,
+                "jam": t["jam"][:span],
+                "next_hop": t["next_hop"][:span],
+            }
         np.atleast_1d(axes)[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(folder / f"{name}.png", dpi=120)

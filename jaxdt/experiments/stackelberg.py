@@ -23,16 +23,31 @@ import numpy as np
 from jaxdt.experiments import common, plots
 from jaxdt.rl import stackelberg as sg
 
-QUICK_PPO = {"num_envs": 16, "num_steps": 20, "num_minibatches": 2, "num_epochs": 2, "hidden_sizes": (32, 32)}
+QUICK_PPO = {
+    "num_envs": 16,
+    "num_steps": 20,
+    "num_minibatches": 2,
+    "num_epochs": 2,
+    "hidden_sizes": (32, 32),
+}
 
 
 def base_config(quick: bool) -> sg.StackelbergConfig:
     if quick:
-        return sg.StackelbergConfig(scenario={"num_gus": 6, "num_uavs": 2, "episode_length": 20}, phases=2,
-                                    leader_timesteps=1280, follower_timesteps=1280, leader_ppo=QUICK_PPO,
-                                    follower_ppo=QUICK_PPO, eval_envs=8, log=False)  # fmt: skip
+        return sg.StackelbergConfig(
+            scenario={"num_gus": 6, "num_uavs": 2, "episode_length": 20},
+            phases=2,
+            leader_timesteps=1280,
+            follower_timesteps=1280,
+            leader_ppo=QUICK_PPO,
+            follower_ppo=QUICK_PPO,
+            eval_envs=8,
+            log=False,
+        )
     # the paper's scenario (30 GUs, 3 LE-UAVs, T = 100); ~1.2 min per seed and scheme on 2 cores
-    return sg.StackelbergConfig(phases=5, leader_timesteps=64_000, follower_timesteps=32_000, eval_envs=32)
+    return sg.StackelbergConfig(
+        phases=5, leader_timesteps=64_000, follower_timesteps=32_000, eval_envs=32
+    )
 
 
 def schemes(quick: bool) -> tuple[str, ...]:
@@ -53,7 +68,12 @@ def summarise(runs: list[dict]) -> dict:
         curves[k] = {"mean": mean, "ci95": half}
     phases = []
     for i, p in enumerate(runs[0]["phases"]):
-        row = {"index": i, "side": p["side"], "start_step": p["start_step"], "end_step": p["end_step"]}
+        row = {
+            "index": i,
+            "side": p["side"],
+            "start_step": p["start_step"],
+            "end_step": p["end_step"],
+        }
         for k in CURVE_KEYS:
             mean, half = common.mean_ci([r["phases"][i]["eval"][k] for r in runs])
             row[k] = {"mean": float(mean), "ci95": float(half)}
@@ -67,8 +87,14 @@ def summarise(runs: list[dict]) -> dict:
             equilibrium[name][k] = {"mean": float(mean), "ci95": float(half)}
         equilibrium[name]["per_seed_gain_se"] = [r["equilibrium"][name]["gain_se"] for r in runs]
     seconds = [sum(p["seconds"] for p in r["phases"]) for r in runs]
-    return {"curves": curves, "phases": phases, "initial_eval": initial, "equilibrium": equilibrium,
-            "seeds": len(runs), "train_seconds_per_seed": seconds}  # fmt: skip
+    return {
+        "curves": curves,
+        "phases": phases,
+        "initial_eval": initial,
+        "equilibrium": equilibrium,
+        "seeds": len(runs),
+        "train_seconds_per_seed": seconds,
+    }
 
 
 def episode_smooth(values, phase, window: int) -> np.ndarray:
@@ -97,23 +123,39 @@ def plot(results: dict, path, window: int = 1) -> None:
         for p in r["phases"]:
             if p["side"] == "follower":
                 ax.axvspan(p["start_step"], p["end_step"], color="tab:red", alpha=0.07, lw=0)
-        for k, label, color in (("leader_reward", "LE-UAVs r_c (18)", "tab:blue"),
-                                ("follower_reward", "EA-UAV (19)", "tab:red")):  # fmt: skip
+        for k, label, color in (
+            ("leader_reward", "LE-UAVs r_c (18)", "tab:blue"),
+            ("follower_reward", "EA-UAV (19)", "tab:red"),
+        ):
             smooth = [episode_smooth(c[k][s], c["phase"], window) for s in ("mean", "ci95")]
             plots.band(ax, c["step"], *smooth, label, color)
         ends = [p["end_step"] for p in r["phases"]]
-        ax.plot(ends, [p["leader_reward"]["mean"] for p in r["phases"]], "o", color="tab:blue", ms=4)
-        ax.plot(ends, [p["follower_reward"]["mean"] for p in r["phases"]], "o", color="tab:red", ms=4)
-        ax.set(xlabel="training step (both sides)", ylabel=f"mean reward per slot ({window}-update mean)",
-               title=f"{name} (n={r['seeds']}; shaded: EA-UAV phases)")  # fmt: skip
+        ax.plot(
+            ends, [p["leader_reward"]["mean"] for p in r["phases"]], "o", color="tab:blue", ms=4
+        )
+        ax.plot(
+            ends, [p["follower_reward"]["mean"] for p in r["phases"]], "o", color="tab:red", ms=4
+        )
+        ax.set(
+            xlabel="training step (both sides)",
+            ylabel=f"mean reward per slot ({window}-update mean)",
+            title=f"{name} (n={r['seeds']}; shaded: EA-UAV phases)",
+        )
         ax.legend(fontsize=8)
     ax = axes[-1]
     width = 0.8 / len(names)
     for i, name in enumerate(names):
         eq = results[name]["equilibrium"]
         vals = [eq["leader"]["relative_gain"], eq["follower"]["relative_gain"]]
-        ax.bar(np.arange(2) + i * width, [100 * v["mean"] for v in vals], width,
-               yerr=[100 * v["ci95"] for v in vals], label=name, color=plots.COLORS.get(name), capsize=3)  # fmt: skip
+        ax.bar(
+            np.arange(2) + i * width,
+            [100 * v["mean"] for v in vals],
+            width,
+            yerr=[100 * v["ci95"] for v in vals],
+            label=name,
+            color=plots.COLORS.get(name),
+            capsize=3,
+        )
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xticks(np.arange(2) + width * (len(names) - 1) / 2, ["LE-UAVs", "EA-UAV"])
     ax.set(ylabel="gain of one more best response (%)", title="equilibrium diagnostic")
@@ -140,24 +182,40 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
         results[scheme] = summarise(runs)
         raw[scheme] = runs
     wall = time.perf_counter() - t0
-    common.save(folder, name, {"config": dataclasses.asdict(base), "seeds": seeds, "wall_seconds": wall,
-                               "results": results, "runs": raw})  # fmt: skip
+    common.save(
+        folder,
+        name,
+        {
+            "config": dataclasses.asdict(base),
+            "seeds": seeds,
+            "wall_seconds": wall,
+            "results": results,
+            "runs": raw,
+        },
+    )
     with open(folder / f"{name}.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["scheme", "step", "phase", "side"] + [f"{k}_{s}" for k in CURVE_KEYS for s in ("mean", "ci95")])
+        w.writerow(
+            ["scheme", "step", "phase", "side"]
+            + [f"{k}_{s}" for k in CURVE_KEYS for s in ("mean", "ci95")]
+        )
         for scheme, r in results.items():
             c = r["curves"]
             for i, x in enumerate(c["step"]):
-                w.writerow([scheme, int(x), c["phase"][i], c["side"][i]]
-                           + [c[k][s][i] for k in CURVE_KEYS for s in ("mean", "ci95")])  # fmt: skip
+                w.writerow(
+                    [scheme, int(x), c["phase"][i], c["side"][i]]
+                    + [c[k][s][i] for k in CURVE_KEYS for s in ("mean", "ci95")]
+                )
     scenario = base.scenario_config()
     steps = min(base.ppo_config(side).num_steps for side in ("leader", "follower"))
     plot(results, folder / f"{name}.png", window=max(1, -(-scenario.episode_length // steps)))
     for scheme, r in results.items():
         eq = r["equilibrium"]
         last = r["phases"][-1]
-        print(f"  {scheme:15s} final leader {last['leader_reward']['mean']:7.3f} ± {last['leader_reward']['ci95']:.3f}  "
-              f"follower {last['follower_reward']['mean']:6.3f} ± {last['follower_reward']['ci95']:.3f}  |  "
-              f"one more BR: leader {100 * eq['leader']['relative_gain']['mean']:+.1f}%  "
-              f"follower {100 * eq['follower']['relative_gain']['mean']:+.1f}%")  # fmt: skip
+        print(
+            f"  {scheme:15s} final leader {last['leader_reward']['mean']:7.3f} ± {last['leader_reward']['ci95']:.3f}  "
+            f"follower {last['follower_reward']['mean']:6.3f} ± {last['follower_reward']['ci95']:.3f}  |  "
+            f"one more BR: leader {100 * eq['leader']['relative_gain']['mean']:+.1f}%  "
+            f"follower {100 * eq['follower']['relative_gain']['mean']:+.1f}%"
+        )
     return folder

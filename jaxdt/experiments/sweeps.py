@@ -32,7 +32,9 @@ from jaxdt.experiments.convergence import LONG, base_config
 from jaxdt.rl import ppo
 
 
-def dt_point(cfg: slam.SlamConfig, seeds: int, slots: int, cache_dir=None, lookup_only: bool = False):
+def dt_point(
+    cfg: slam.SlamConfig, seeds: int, slots: int, cache_dir=None, lookup_only: bool = False
+):
     """DT-PPO and DT-RPPO at one scenario, every seed, in one batched program; each final
     policy deployed for ``slots`` real slots (one vmapped program). -> {method: [per seed
     {metric: mean}]}. Cached under ``cache_dir`` (``common.cached``); the batch in flight
@@ -49,26 +51,41 @@ def _dt_point(cfg: slam.SlamConfig, seeds: int, slots: int, cache_dir) -> dict:
     keys = jnp.stack([jax.random.PRNGKey(77 + s) for s in res.seeds])
     tr = rollout.deploy_traces_batch(env, stacked, act, res.policy["actor"], keys, slots)
     keys_ = ("secure_throughput", "throughput", "eavesdropped")
-    return {m: [{k: float(tr[k][i].mean()) for k in keys_} for i in range(len(res)) if res.methods[i] == m]
-            for m in slam.DT_METHODS}  # fmt: skip
+    return {
+        m: [
+            {k: float(tr[k][i].mean()) for k in keys_}
+            for i in range(len(res))
+            if res.methods[i] == m
+        ]
+        for m in slam.DT_METHODS
+    }
 
 
-def ideal_sweep(cfg: slam.SlamConfig, field: str, values: list, seeds: int, slots: int, cache_dir=None):
+def ideal_sweep(
+    cfg: slam.SlamConfig, field: str, values: list, seeds: int, slots: int, cache_dir=None
+):
     """Ideal PPO (``SlamConfig.ideal_learner``'s learner and budget) for every value x seed in ONE compiled
     program (``jaxdt.sweep``; GU counts padded), each final policy deployed for ``slots`` real
     slots; cached like the DT runs. -> (deployed stats per metric, the sweep's timings)."""
     pc = cfg.ideal_learner()
     skip = ("total_timesteps", "log_info_keys")
     scfg = sweep.SweepConfig(
-        grid={field: values}, seeds=seeds, scenario={**cfg.scenario, "observation": "ideal"},
-        total_timesteps=pc.total_timesteps, seed=cfg.seed, deploy_slots=slots,
+        grid={field: values},
+        seeds=seeds,
+        scenario={**cfg.scenario, "observation": "ideal"},
+        total_timesteps=pc.total_timesteps,
+        seed=cfg.seed,
+        deploy_slots=slots,
         ppo={f.name: getattr(pc, f.name) for f in dataclasses.fields(pc) if f.name not in skip},
-    )  # fmt: skip
+    )
 
     def compute():
         mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
         res = sweep.run(scfg, mesh=mesh, log=cfg.log)
-        return {"deployed": res["deployed"], **{k: res[k] for k in ("compile_s", "run_s", "env_steps")}}
+        return {
+            "deployed": res["deployed"],
+            **{k: res[k] for k in ("compile_s", "run_s", "env_steps")},
+        }
 
     res = common.cached(cache_dir, ("ideal_sweep", scfg), compute)
     return res["deployed"], res
@@ -78,10 +95,16 @@ def jamming_power(name: str, out, quick: bool, seeds: int):
     values = [18.0, 30.0] if quick else [18.0, 21.0, 24.0, 27.0, 30.0]
     schemes = ["fixed_jamming", "mode_switching", "no_jamming"]
     cfg = sweep.SweepConfig(
-        grid={"jam_scheme": schemes, "jamming_power_dbm": values}, seeds=seeds,
+        grid={"jam_scheme": schemes, "jamming_power_dbm": values},
+        seeds=seeds,
         total_timesteps=1600 if quick else 150_000,
-        ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 4, "hidden_sizes": [32, 32] if quick else [128, 128]},
-    )  # fmt: skip
+        ppo={
+            "num_envs": 16,
+            "num_steps": 50,
+            "num_minibatches": 4,
+            "hidden_sizes": [32, 32] if quick else [128, 128],
+        },
+    )
     folder = common.experiment_dir(out, name, quick)
     mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
     res = sweep.run(cfg, mesh=mesh)
@@ -89,19 +112,35 @@ def jamming_power(name: str, out, quick: bool, seeds: int):
     lines = {}
     for scheme in schemes:
         idx = [i for i, p in enumerate(res["points"]) if p["jam_scheme"] == scheme]
-        lines[scheme] = {m: {"mean": [res[m]["mean"][i] for i in idx], "ci95": [res[m]["ci95"][i] for i in idx]}
-                         for m in metrics}  # fmt: skip
-    result = {"values": values, "field": "jamming_power_dbm", "seeds": seeds, "lines": lines,
-              "trained_by": "PPO in the real env, one compiled sweep (jaxdt.sweep)", "sweep": res,
-              "config": cfg}  # fmt: skip
+        lines[scheme] = {
+            m: {"mean": [res[m]["mean"][i] for i in idx], "ci95": [res[m]["ci95"][i] for i in idx]}
+            for m in metrics
+        }
+    result = {
+        "values": values,
+        "field": "jamming_power_dbm",
+        "seeds": seeds,
+        "lines": lines,
+        "trained_by": "PPO in the real env, one compiled sweep (jaxdt.sweep)",
+        "sweep": res,
+        "config": cfg,
+    }
     titles = {"throughput": f"BS throughput (n={seeds})"}
-    plots.lines_figure(values, lines, metrics, "jamming power (dBm)", folder / f"{name}.png",
-                       {m: titles.get(m, f"{m.replace('_', ' ')} (n={seeds})") for m in metrics})  # fmt: skip
+    plots.lines_figure(
+        values,
+        lines,
+        metrics,
+        "jamming power (dBm)",
+        folder / f"{name}.png",
+        {m: titles.get(m, f"{m.replace('_', ' ')} (n={seeds})") for m in metrics},
+    )
     common.save(folder, name, result)
     return folder
 
 
-def run(name: str, out="runs", quick: bool = False, seeds: int | None = None, cached_only: bool = False):
+def run(
+    name: str, out="runs", quick: bool = False, seeds: int | None = None, cached_only: bool = False
+):
     """cached_only (num-gus): no DT-SLAM training; plot the points whose runs are all in the cache
     (a long run in progress, or one that was stopped) and list the missing ones."""
     seeds = seeds or (1 if quick else 5)
@@ -115,7 +154,14 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None, ca
     field, xlabel = "num_gus", "number of GUs"
     metrics = ("secure_throughput",)
     cache = pathlib.Path(out) / ".cache" / (name + ("-quick" if quick else ""))
-    result = {"values": values, "field": field, "seeds": seeds, "lines": {}, "per_seed": {}, "missing": []}
+    result = {
+        "values": values,
+        "field": field,
+        "seeds": seeds,
+        "lines": {},
+        "per_seed": {},
+        "missing": [],
+    }
     # Ideal PPO also with LONG x the real-interaction budget: the paper's "upper bound" is a
     # well-trained Ideal PPO, which the equal-budget one is not (see the convergence experiment)
     factor = 2 if quick else LONG
@@ -123,12 +169,20 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None, ca
         base, method="ideal-ppo", ideal_steps=factor * base.rounds * base.deploy_slots
     )
     for label, cfg in lines.items():
-        if cfg.method == "ideal-ppo":  # trains in the real env: every GU count x seed in one compiled sweep
+        if (
+            cfg.method == "ideal-ppo"
+        ):  # trains in the real env: every GU count x seed in one compiled sweep
             deployed, res = ideal_sweep(cfg, field, values, seeds, slots, cache)
-            result["lines"][label] = {m: {"mean": deployed[m]["mean"], "ci95": deployed[m]["ci95"]} for m in metrics}
+            result["lines"][label] = {
+                m: {"mean": deployed[m]["mean"], "ci95": deployed[m]["ci95"]} for m in metrics
+            }
             result["per_seed"][label] = {m: deployed[m]["per_seed"] for m in metrics}
-            result.setdefault("ideal_sweeps", {})[label] = {"compile_s": res["compile_s"], "run_s": res["run_s"],
-                                                            "env_steps": res["env_steps"], "deployed": deployed}  # fmt: skip
+            result.setdefault("ideal_sweeps", {})[label] = {
+                "compile_s": res["compile_s"],
+                "run_s": res["run_s"],
+                "env_steps": res["env_steps"],
+                "deployed": deployed,
+            }
             continue
         per_value = []
         for v in values:
@@ -139,13 +193,19 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None, ca
             per_value.append(None if point is None else point[cfg.method])
         line, raw = {}, {}
         for m in metrics:
-            stats = [common.mean_ci([r[m] for r in rs]) if rs else (math.nan, math.nan) for rs in per_value]
+            stats = [
+                common.mean_ci([r[m] for r in rs]) if rs else (math.nan, math.nan)
+                for rs in per_value
+            ]
             line[m] = {"mean": [float(a) for a, _ in stats], "ci95": [float(b) for _, b in stats]}
             raw[m] = [None if rs is None else [r[m] for r in rs] for rs in per_value]
         result["lines"][label], result["per_seed"][label] = line, raw
     if result["missing"]:
-        print(f"[{name}] {len(result['missing'])} runs not in the cache {cache}: their points are left out "
-              f"(run without --cached-only to train them)", flush=True)  # fmt: skip
+        print(
+            f"[{name}] {len(result['missing'])} runs not in the cache {cache}: their points are left out "
+            f"(run without --cached-only to train them)",
+            flush=True,
+        )
     plots.lines_figure(values, result["lines"], metrics, xlabel, folder / f"{name}.png")
     common.save(folder, name, result)
     return folder

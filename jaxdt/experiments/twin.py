@@ -36,12 +36,16 @@ def dnn_curve(buf, sizes, area_size: float, grid: int, real_params, quick: bool)
         keep[order[:n]] = True
         keep &= mask
         t0 = time.perf_counter()
-        cmap, _ = dnn.fit_channel_map_dnn(X, Y, keep, area_size, grid, num_steps=300 if quick else 2000)
+        cmap, _ = dnn.fit_channel_map_dnn(
+            X, Y, keep, area_size, grid, num_steps=300 if quick else 2000
+        )
         jax.block_until_ready(cmap)
         out["fit_s"].append(time.perf_counter() - t0)
         out["samples"].append(int(keep.sum()))
         twin = TwinModel(channel=cmap, motion=None, demand=None)
-        out["channel_error_db"].append(float(channel_error_db(twin, real_params, jax.random.PRNGKey(5))))
+        out["channel_error_db"].append(
+            float(channel_error_db(twin, real_params, jax.random.PRNGKey(5)))
+        )
     return out
 
 
@@ -52,21 +56,37 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     curves = {}
     buffers = []
     fidelity = {}
-    res = common.slam_batch(base, seeds, slam.DT_METHODS,
-                            cache_dir=pathlib.Path(out) / ".cache" / ("convergence" + ("-quick" if quick else "")))
+    res = common.slam_batch(
+        base,
+        seeds,
+        slam.DT_METHODS,
+        cache_dir=pathlib.Path(out) / ".cache" / ("convergence" + ("-quick" if quick else "")),
+    )
     for label, method in (("GPR", "dt-ppo"), ("GPR w. Robust", "dt-rppo")):
         cfg = dataclasses.replace(base, method=method)
         rs = res.of(method)
         fid = [metrics.twin_fidelity(r, cfg, slots=40 if quick else 200) for r in rs]
-        fidelity[label] = {k: {"mean": float(common.mean_ci([f[k] for f in fid])[0]),
-                               "ci95": float(common.mean_ci([f[k] for f in fid])[1])} for k in fid[0]}  # fmt: skip
+        fidelity[label] = {
+            k: {
+                "mean": float(common.mean_ci([f[k] for f in fid])[0]),
+                "ci95": float(common.mean_ci([f[k] for f in fid])[1]),
+            }
+            for k in fid[0]
+        }
         if method == "dt-ppo":
             buffers = [r.buffer for r in rs]
-        curves[label] = {k: np.mean([r.history[k] for r in rs], axis=0) for k in ("samples", "fit_s", "channel_error_db")}
+        curves[label] = {
+            k: np.mean([r.history[k] for r in rs], axis=0)
+            for k in ("samples", "fit_s", "channel_error_db")
+        }
     env, real_params = jaxdt.make("SecureUAV-v0", **base.scenario)
     sizes = [int(s) for s in curves["GPR"]["samples"]]
-    d = [dnn_curve(b, sizes, env.cfg.area_size, base.grid_size, real_params, quick) for b in buffers]
-    curves["DNN"] = {k: np.mean([x[k] for x in d], axis=0) for k in ("samples", "fit_s", "channel_error_db")}
+    d = [
+        dnn_curve(b, sizes, env.cfg.area_size, base.grid_size, real_params, quick) for b in buffers
+    ]
+    curves["DNN"] = {
+        k: np.mean([x[k] for x in d], axis=0) for k in ("samples", "fit_s", "channel_error_db")
+    }
     fig, axes = plots.plt.subplots(1, 2, figsize=(11, 4))
     for label, c in curves.items():
         axes[0].plot(c["samples"], np.asarray(c["fit_s"]) / 60.0, "o-", label=label)
@@ -77,8 +97,12 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     fig.tight_layout()
     fig.savefig(folder / f"{name}.png", dpi=120)
     plots.plt.close(fig)
-    common.save(folder, name, {"curves": curves, "fidelity": fidelity, "seeds": seeds, "config": base})
+    common.save(
+        folder, name, {"curves": curves, "fidelity": fidelity, "seeds": seeds, "config": base}
+    )
     for label, f in fidelity.items():
-        print(f"  {label}: channel rel. error {f['channel_relative_error']['mean']:.3f}, secure throughput "
-              f"real {f['secure_throughput_real']['mean']:.3f} vs twin {f['secure_throughput_twin']['mean']:.3f}")
+        print(
+            f"  {label}: channel rel. error {f['channel_relative_error']['mean']:.3f}, secure throughput "
+            f"real {f['secure_throughput_real']['mean']:.3f} vs twin {f['secure_throughput_twin']['mean']:.3f}"
+        )
     return folder

@@ -408,8 +408,11 @@ def make_train(
     minibatch size must be multiples of the device count.
     """
     parallel.check_divisible("PPOConfig.num_envs", config.num_envs, mesh)
-    parallel.check_divisible("PPOConfig.minibatch_size (num_envs * num_steps / num_minibatches)",
-                             config.minibatch_size, mesh)
+    parallel.check_divisible(
+        "PPOConfig.minibatch_size (num_envs * num_steps / num_minibatches)",
+        config.minibatch_size,
+        mesh,
+    )
     shard = lambda tree, axis=0: parallel.constrain_batch(tree, mesh, axis)  # noqa: E731
     replicate = lambda tree: parallel.constrain_replicated(tree, mesh)  # noqa: E731
     actor, critic, head = make_actor_critic(config, env, env_params)

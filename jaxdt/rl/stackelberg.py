@@ -48,10 +48,12 @@ from jaxdt.rollout import PolicyAct
 LOG_KEYS = ("leader_reward", "ea_reward", "secure_throughput", "eavesdropped")
 
 # PPO defaults of each side (overridden by StackelbergConfig.leader_ppo / follower_ppo)
+# a table: one row per line reads better than one item per line
 LEADER_PPO = dict(
     num_envs=64, num_steps=50, num_minibatches=8, num_epochs=4, gamma=0.95, actor_lr=3e-4,
     critic_lr=1e-3, ent_coef=0.003, reward_scale=0.2, hidden_sizes=(128, 128), anneal_lr=False,
 )  # fmt: skip
+# a table: one row per line reads better than one item per line
 FOLLOWER_PPO = dict(
     num_envs=64, num_steps=50, num_minibatches=8, num_epochs=4, gamma=0.95, actor_lr=3e-4,
     critic_lr=1e-3, ent_coef=0.0, reward_scale=0.2, hidden_sizes=(64, 64), anneal_lr=False,
@@ -81,9 +83,19 @@ class StackelbergConfig:
         def check(name, ok, expected):
             validation.check("StackelbergConfig", name, getattr(self, name), ok, expected)
 
-        for name in ("phases", "leader_timesteps", "follower_timesteps", "eval_envs", "eval_episodes"):
+        for name in (
+            "phases",
+            "leader_timesteps",
+            "follower_timesteps",
+            "eval_envs",
+            "eval_episodes",
+        ):
             value = getattr(self, name)
-            check(name, isinstance(value, int) and not isinstance(value, bool) and value >= 1, "an integer >= 1")
+            check(
+                name,
+                isinstance(value, int) and not isinstance(value, bool) and value >= 1,
+                "an integer >= 1",
+            )
         for name in ("leader_deterministic", "follower_deterministic", "diagnostic", "log"):
             check(name, isinstance(getattr(self, name), bool), "a bool")
         check("scenario", isinstance(self.scenario, dict), "a dict of ScenarioConfig overrides")
@@ -165,14 +177,27 @@ def make_game(cfg: StackelbergConfig) -> Game:
         # example opponents: only their shapes matter (the values passed per phase are traced)
         f_nets = init_side(jax.random.PRNGKey(0), fp, follower_view, follower_params)
         l_nets = init_side(jax.random.PRNGKey(0), lp, leader_view, leader_params)
-        train_leader = jax.jit(ppo.make_train(lp, leader_view, leader_params.replace(follower_params=f_nets["actor"])))
+        train_leader = jax.jit(
+            ppo.make_train(lp, leader_view, leader_params.replace(follower_params=f_nets["actor"]))
+        )
         train_follower = jax.jit(
-            ppo.make_train(fp, follower_view, follower_params.replace(leader_params=l_nets["actor"]))
+            ppo.make_train(
+                fp, follower_view, follower_params.replace(leader_params=l_nets["actor"])
+            )
         )
         slots = cfg.eval_episodes * scenario.episode_length
         evaluate = make_evaluate(leader_view, leader_act, cfg.eval_envs, slots)
-        _CACHE[key] = Game(leader_view, follower_view, lp, fp, leader_params, follower_params, train_leader,
-                           train_follower, evaluate)  # fmt: skip
+        _CACHE[key] = Game(
+            leader_view,
+            follower_view,
+            lp,
+            fp,
+            leader_params,
+            follower_params,
+            train_leader,
+            train_follower,
+            evaluate,
+        )
     game = _CACHE[key]
     return dataclasses.replace(
         game,
@@ -202,15 +227,23 @@ def make_evaluate(leader_view: LeaderView, leader_act: PolicyAct, num_envs: int,
     def evaluate(leader_actor, follower_actor, params, key):
         p = params.replace(follower_params=follower_actor)
         k_reset, k_run = jax.random.split(key)
-        obs, state = jax.vmap(leader_view.reset, in_axes=(0, None))(jax.random.split(k_reset, num_envs), p)
+        obs, state = jax.vmap(leader_view.reset, in_axes=(0, None))(
+            jax.random.split(k_reset, num_envs), p
+        )
 
         def slot(carry, k):
             obs, state = carry
             k_act, k_env = jax.random.split(k)
             action = act(leader_actor, obs, jax.random.split(k_act, num_envs))
-            obs, state, reward, _, _, info = step(jax.random.split(k_env, num_envs), state, action, p)
-            out = {"leader_reward": reward, "follower_reward": info["ea_reward"],
-                   "secure_throughput": info["secure_throughput"], "eavesdropped": info["eavesdropped"]}  # fmt: skip
+            obs, state, reward, _, _, info = step(
+                jax.random.split(k_env, num_envs), state, action, p
+            )
+            out = {
+                "leader_reward": reward,
+                "follower_reward": info["ea_reward"],
+                "secure_throughput": info["secure_throughput"],
+                "eavesdropped": info["eavesdropped"],
+            }
             return (obs, state), out
 
         _, per_slot = jax.lax.scan(slot, (obs, state), jax.random.split(k_run, slots))
@@ -230,8 +263,13 @@ def paired_gain(before: np.ndarray, after: np.ndarray) -> dict[str, float]:
     b = float(before.mean())
     se = float(diff.std(ddof=1) / math.sqrt(diff.size)) if diff.size > 1 else math.nan
     gain = float(diff.mean())
-    return {"before": b, "after": float(after.mean()), "gain": gain,
-            "relative_gain": gain / max(abs(b), 1e-9), "gain_se": se}  # fmt: skip
+    return {
+        "before": b,
+        "after": float(after.mean()),
+        "gain": gain,
+        "relative_gain": gain / max(abs(b), 1e-9),
+        "gain_se": se,
+    }
 
 
 # --- the alternation --------------------------------------------------------------------------------
@@ -249,10 +287,23 @@ def train_stackelberg(cfg: StackelbergConfig, key: jax.Array | None = None) -> d
     game = make_game(cfg)
     key, k_l, k_f, k_eval = jax.random.split(key, 4)
     leader = init_side(k_l, game.leader_pcfg, game.leader_view, game.leader_params)
-    follower = init_side(k_f, game.follower_pcfg, game.follower_view, game.follower_env_params(leader["actor"]))
+    follower = init_side(
+        k_f, game.follower_pcfg, game.follower_view, game.follower_env_params(leader["actor"])
+    )
 
-    curves = {k: [] for k in ("step", "phase", "side", "leader_reward", "follower_reward", "secure_throughput",
-                              "eavesdropped", "episode_return")}  # fmt: skip
+    curves = {
+        k: []
+        for k in (
+            "step",
+            "phase",
+            "side",
+            "leader_reward",
+            "follower_reward",
+            "secure_throughput",
+            "eavesdropped",
+            "episode_return",
+        )
+    }
     phases: list[dict] = []
     step = 0
 
@@ -262,7 +313,10 @@ def train_stackelberg(cfg: StackelbergConfig, key: jax.Array | None = None) -> d
         return game.train_follower(k, game.follower_env_params(leader["actor"]), follower)
 
     def evaluate(leader, follower):
-        return jax.tree.map(np.asarray, game.evaluate(leader["actor"], follower["actor"], game.leader_params, k_eval))
+        return jax.tree.map(
+            np.asarray,
+            game.evaluate(leader["actor"], follower["actor"], game.leader_params, k_eval),
+        )
 
     initial = summarise(evaluate(leader, follower))
     for index in range(2 * cfg.phases):
@@ -288,22 +342,43 @@ def train_stackelberg(cfg: StackelbergConfig, key: jax.Array | None = None) -> d
         curves["eavesdropped"] += m["eavesdropped"].tolist()
         curves["episode_return"] += m["episode_return"].tolist()
         ev = summarise(evaluate(leader, follower))
-        phases.append({"index": index, "side": side, "start_step": start, "end_step": step, "seconds": seconds,
-                       "eval": ev})  # fmt: skip
+        phases.append(
+            {
+                "index": index,
+                "side": side,
+                "start_step": start,
+                "end_step": step,
+                "seconds": seconds,
+                "eval": ev,
+            }
+        )
         if cfg.log:
-            print(f"[stackelberg] phase {index + 1}/{2 * cfg.phases} ({side:8s}) steps {step:8d}  "
-                  f"leader {ev['leader_reward']:8.3f}  follower {ev['follower_reward']:7.3f}  "
-                  f"secure {ev['secure_throughput']:7.3f}  {seconds:5.1f}s", flush=True)  # fmt: skip
+            print(
+                f"[stackelberg] phase {index + 1}/{2 * cfg.phases} ({side:8s}) steps {step:8d}  "
+                f"leader {ev['leader_reward']:8.3f}  follower {ev['follower_reward']:7.3f}  "
+                f"secure {ev['secure_throughput']:7.3f}  {seconds:5.1f}s",
+                flush=True,
+            )
 
     equilibrium = None
     if cfg.diagnostic:
         equilibrium = best_response_gains(game, leader, follower, evaluate, run_phase, key)
         if cfg.log:
             lg, fg = equilibrium["leader"], equilibrium["follower"]
-            print(f"[stackelberg] one more best response: leader {lg['gain']:+.3f} ({100 * lg['relative_gain']:+.1f}%)"
-                  f"  follower {fg['gain']:+.3f} ({100 * fg['relative_gain']:+.1f}%)", flush=True)  # fmt: skip
-    return {"curves": curves, "phases": phases, "initial_eval": initial, "equilibrium": equilibrium,
-            "leader_params": leader, "follower_params": follower, "config": cfg}  # fmt: skip
+            print(
+                f"[stackelberg] one more best response: leader {lg['gain']:+.3f} ({100 * lg['relative_gain']:+.1f}%)"
+                f"  follower {fg['gain']:+.3f} ({100 * fg['relative_gain']:+.1f}%)",
+                flush=True,
+            )
+    return {
+        "curves": curves,
+        "phases": phases,
+        "initial_eval": initial,
+        "equilibrium": equilibrium,
+        "leader_params": leader,
+        "follower_params": follower,
+        "config": cfg,
+    }
 
 
 def best_response_gains(game: Game, leader, follower, evaluate, run_phase, key) -> dict:
@@ -320,7 +395,9 @@ def best_response_gains(game: Game, leader, follower, evaluate, run_phase, key) 
         "leader": paired_gain(base["leader_reward"], after_l["leader_reward"]),
         "follower": paired_gain(base["follower_reward"], after_f["follower_reward"]),
         "leader_under_new_follower": paired_gain(base["leader_reward"], after_f["leader_reward"]),
-        "follower_under_new_leader": paired_gain(base["follower_reward"], after_l["follower_reward"]),
+        "follower_under_new_leader": paired_gain(
+            base["follower_reward"], after_l["follower_reward"]
+        ),
     }
 
 

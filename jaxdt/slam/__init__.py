@@ -26,14 +26,19 @@ def run(cfg: SlamConfig, num_seeds: int = 1, methods=None, scenarios=None, **kwa
     methods = [cfg.method] if methods is None else list(methods)
     if "ideal-ppo" in methods:
         if len(methods) > 1:
-            raise ValueError(f"methods={methods}: run Ideal PPO apart from the DT methods "
-                             "(its history has a point per update, theirs one per round)")  # fmt: skip
+            raise ValueError(
+                f"methods={methods}: run Ideal PPO apart from the DT methods "
+                "(its history has a point per update, theirs one per round)"
+            )
         if kwargs.get("resume") or kwargs.get("checkpoint_dir") or kwargs.get("variants"):
-            raise ValueError("Ideal PPO trains in one call: no rounds to checkpoint or resume, no variants")
+            raise ValueError(
+                "Ideal PPO trains in one call: no rounds to checkpoint or resume, no variants"
+            )
         return ideal.run_batch(cfg, num_seeds, scenarios)
     return run_batch(cfg, num_seeds, methods, scenarios, **kwargs)
 
 
+# a table: one row per line reads better than one item per line
 __all__ = [
     "DT_METHODS", "HISTORY_KEYS", "IDEAL_BUDGETS", "METHODS", "PHASES", "PRESETS", "SlamConfig",
     "SlamResult", "SlamRun", "SlamState", "has_checkpoint", "ideal", "run", "run_batch",

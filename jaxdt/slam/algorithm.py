@@ -35,6 +35,7 @@ from jaxdt.twin import buffer as fusion
 from jaxdt.twin import models
 
 # per-run history entries of a round, each [S] (interactions is one number per round)
+# a table: one row per line reads better than one item per line
 HISTORY_KEYS = (
     "secure_throughput", "throughput", "eavesdropped", "reward", "samples", "channel_error_db",
     "twin_return", "twin_mismatch", "twin_bonus",
@@ -79,23 +80,37 @@ class SlamResult:
     def __getitem__(self, i: int) -> SlamRun:
         take = lambda tree: None if tree is None else jax.tree.map(lambda a: a[i], tree)  # noqa: E731
         variant = self.variants[i] if self.variants else {}
-        hist = {"method": self.methods[i], "seed": self.seeds[i], "variant": variant,
-                "interactions": np.asarray(self.history["interactions"]).tolist()}  # fmt: skip
+        hist = {
+            "method": self.methods[i],
+            "seed": self.seeds[i],
+            "variant": variant,
+            "interactions": np.asarray(self.history["interactions"]).tolist(),
+        }
         for k, v in self.history.items():
             if k != "interactions":
                 hist[k] = np.asarray(v[i]).tolist()
         for k, v in self.timings.items():
             hist[f"{k}_s"] = np.asarray(v).tolist()
-        return SlamRun(self.methods[i], self.seeds[i], hist, take(self.policy), take(self.buffer),
-                       take(self.twin), variant)  # fmt: skip
+        return SlamRun(
+            self.methods[i],
+            self.seeds[i],
+            hist,
+            take(self.policy),
+            take(self.buffer),
+            take(self.twin),
+            variant,
+        )
 
     def runs(self) -> list[SlamRun]:
         return [self[i] for i in range(len(self))]
 
     def of(self, method: str, variant: dict | None = None) -> list[SlamRun]:
         """The runs of ``method`` (and of ``variant``, if given), in seed order."""
-        return [self[i] for i in range(len(self)) if self.methods[i] == method
-                and (variant is None or self.variants[i] == variant)]  # fmt: skip
+        return [
+            self[i]
+            for i in range(len(self))
+            if self.methods[i] == method and (variant is None or self.variants[i] == variant)
+        ]
 
 
 def _print(cfg: SlamConfig, msg: str) -> None:
@@ -107,13 +122,17 @@ def _stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
 
 
-def _members(cfg: SlamConfig, num_seeds: int, methods: Sequence[str] | None, variants: Sequence[dict] | None):
+def _members(
+    cfg: SlamConfig, num_seeds: int, methods: Sequence[str] | None, variants: Sequence[dict] | None
+):
     """(method, variant index, seed) of every run: method-major, then variant, then seed."""
     methods = [cfg.method] if methods is None else list(methods)
     bad = [m for m in methods if m not in DT_METHODS]
     if bad:
-        raise ValueError(f"methods={bad}: the DT-SLAM batch takes {list(DT_METHODS)}; Ideal PPO "
-                         "has a point per update, run it with slam.ideal.run_batch")  # fmt: skip
+        raise ValueError(
+            f"methods={bad}: the DT-SLAM batch takes {list(DT_METHODS)}; Ideal PPO "
+            "has a point per update, run it with slam.ideal.run_batch"
+        )
     if not isinstance(num_seeds, int) or isinstance(num_seeds, bool) or num_seeds < 1:
         raise ValueError(f"num_seeds={num_seeds!r} must be an integer >= 1")
     nv = 1 if variants is None else len(variants)
@@ -122,14 +141,21 @@ def _members(cfg: SlamConfig, num_seeds: int, methods: Sequence[str] | None, var
     return [(m, v, cfg.seed + s) for m in methods for v in range(nv) for s in range(num_seeds)]
 
 
-def scenario_configs(env, cfg: SlamConfig, scenarios: Sequence[dict] | None, num_seeds: int,
-                     variant: dict | None = None):
+def scenario_configs(
+    env,
+    cfg: SlamConfig,
+    scenarios: Sequence[dict] | None,
+    num_seeds: int,
+    variant: dict | None = None,
+):
     """One ScenarioConfig per seed: ``cfg.scenario``, then ``variant``, then ``scenarios[s]``.
     Fields that are data vary along the batch; fields that fix shapes or code paths cannot."""
     if scenarios is None:
         scenarios = [{}] * num_seeds
     if len(scenarios) != num_seeds:
-        raise ValueError(f"scenarios: {len(scenarios)} given for num_seeds={num_seeds}; give one per seed")
+        raise ValueError(
+            f"scenarios: {len(scenarios)} given for num_seeds={num_seeds}; give one per seed"
+        )
     base = cfg.scenario_config()
     cfgs = []
     for s in scenarios:
@@ -169,9 +195,21 @@ class _Placement:
 _CACHE: dict = {}
 
 
-def _programs(real_env, twin_env, cfg: SlamConfig, pcfg: ppo.PPOConfig, example_twin_params, ppo_mesh):
-    key = (real_env, twin_env, pcfg, cfg.deploy_slots, cfg.delta_min, cfg.window, cfg.grid_size,
-           cfg.gp_steps, cfg.motion_capacity, ppo_mesh)  # fmt: skip
+def _programs(
+    real_env, twin_env, cfg: SlamConfig, pcfg: ppo.PPOConfig, example_twin_params, ppo_mesh
+):
+    key = (
+        real_env,
+        twin_env,
+        pcfg,
+        cfg.deploy_slots,
+        cfg.delta_min,
+        cfg.window,
+        cfg.grid_size,
+        cfg.gp_steps,
+        cfg.motion_capacity,
+        ppo_mesh,
+    )
     if key not in _CACHE:
         act = ppo.make_policy_act(pcfg, real_env, real_env.default_params)
         sample = sampler.make_sampler(real_env, act, cfg.deploy_slots, cfg.delta_min, cfg.window)
@@ -248,35 +286,61 @@ def run_batch(
     ppo_mesh = mesh if (mesh is not None and size == 1) else None
     example = twin_env.make_params(member_scen[0], _example_twin(real_env, cfg))
     prog = _programs(real_env, twin_env, cfg, pcfg, example, ppo_mesh)
-    batch_desc = {"members": [list(x) for x in members], "variants": runs.to_jsonable(variants),
-                  "scenarios": runs.to_jsonable(scenarios)}  # fmt: skip
+    batch_desc = {
+        "members": [list(x) for x in members],
+        "variants": runs.to_jsonable(variants),
+        "scenarios": runs.to_jsonable(scenarios),
+    }
 
     state = _initial_state(real_env, cfg, members, real_params, pcfg)
     history = {k: [] for k in ("interactions",) + HISTORY_KEYS}
     timings = {k: [] for k in PHASES}
     warm, first, twin = None, 0, None
-    prior = _stack([models.DemandPosterior.prior(real_env.cfg.num_gus, mean=1.0, strength=1.0)] * size)
+    prior = _stack(
+        [models.DemandPosterior.prior(real_env.cfg.num_gus, mean=1.0, strength=1.0)] * size
+    )
     if resume:
         if checkpoint_dir is None or not slam_state.has_checkpoint(checkpoint_dir):
             raise FileNotFoundError(f"no DT-SLAM checkpoint to resume in {checkpoint_dir!r}")
         state, meta = slam_state.load(checkpoint_dir, state)
         if meta["config"] != _comparable(cfg, batch_desc):
-            raise ValueError(f"the checkpoint in {checkpoint_dir} was written by a different configuration "
-                             "or batch (only rounds and log may change on resume)")  # fmt: skip
+            raise ValueError(
+                f"the checkpoint in {checkpoint_dir} was written by a different configuration "
+                "or batch (only rounds and log may change on resume)"
+            )
         history = {k: [np.asarray(v) for v in meta["history"][k]] for k in history}
         timings = {k: list(meta["timings"][k]) for k in timings}
         warm, first = slam_state.warm_from_json(meta["warm"]), meta["round"] + 1
-        _print(cfg, f"[{cfg.method}] resumed after round {first}/{cfg.rounds} from {checkpoint_dir}")
+        _print(
+            cfg, f"[{cfg.method}] resumed after round {first}/{cfg.rounds} from {checkpoint_dir}"
+        )
     z = real_env.cfg.num_uavs
-    bar = tqdm(total=cfg.rounds, initial=first, desc=f"{cfg.method} x{size}", unit="round", disable=not progress)
+    bar = tqdm(
+        total=cfg.rounds,
+        initial=first,
+        desc=f"{cfg.method} x{size}",
+        unit="round",
+        disable=not progress,
+    )
     for r in range(first, cfg.rounds):
         keys = prog["split"](state.key)  # [S, 3, 2]
         key, k_dep, k_train = keys[:, 0], keys[:, 1], keys[:, 2]
         # 1. deploy in the real env: reports -> fusion buffer, served GUs -> demand counts
         t0 = time.perf_counter()
         counts = state.counts * cfg.demand_forget  # old demand evidence fades (the hotspots move)
-        dep = prog["sample"](*place.put((k_dep, state.policy["actor"], real_params, state.env_state,
-                                         state.buffer, counts, state.t_slot)))  # fmt: skip
+        dep = prog["sample"](
+            *place.put(
+                (
+                    k_dep,
+                    state.policy["actor"],
+                    real_params,
+                    state.env_state,
+                    state.buffer,
+                    counts,
+                    state.t_slot,
+                )
+            )
+        )
         env_state, buf, counts, metrics = place.get(_block(dep))
         t1 = time.perf_counter()
         # 2. intra-DT update: refit the GPRs, the demand posterior
@@ -294,16 +358,24 @@ def run_batch(
         if prog["single_train"] is not None:
             inputs = jax.tree.map(lambda a: a[0], (k_train, twin_params, state.policy))
             res = prog["single_train"](*parallel.put_replicated(inputs, ppo_mesh))
-            res = jax.tree.map(lambda a: jnp.asarray(a)[None], parallel.to_host(
-                {"metrics": res["metrics"], "policy": res["train_state"].params}))  # fmt: skip
+            res = jax.tree.map(
+                lambda a: jnp.asarray(a)[None],
+                parallel.to_host({"metrics": res["metrics"], "policy": res["train_state"].params}),
+            )
         else:
             res = prog["train"](*place.put((k_train, twin_params, state.policy)))
             res = place.get({"metrics": res["metrics"], "policy": res["train_state"].params})
         res = _block(res)
         t3 = time.perf_counter()
         err = prog["error"](twin, real_params, key)
-        state = slam_state.SlamState(policy=res["policy"], env_state=env_state, buffer=buf, counts=counts,
-                                     key=key, t_slot=state.t_slot + cfg.deploy_slots)  # fmt: skip
+        state = slam_state.SlamState(
+            policy=res["policy"],
+            env_state=env_state,
+            buffer=buf,
+            counts=counts,
+            key=key,
+            t_slot=state.t_slot + cfg.deploy_slots,
+        )
         m = res["metrics"]
         row = {
             "secure_throughput": metrics["secure_throughput"].mean(axis=1),
@@ -324,14 +396,20 @@ def run_batch(
             timings[k].append(dt)
         st = row["secure_throughput"]
         spread = "" if size == 1 else f" (mean of {size}; {st.min():.3f}..{st.max():.3f})"
-        _print(cfg, f"[{cfg.method}] round {r + 1}/{cfg.rounds}: interactions {(r + 1) * cfg.deploy_slots * z:6d}  "
-                    f"real secure throughput {st.mean():7.3f} Mbit/slot{spread}  samples {int(row['samples'].mean()):4d}  "
-                    f"channel err {row['channel_error_db'].mean():5.2f} dB  deploy {t1 - t0:4.1f}s fit {t2 - t1:5.1f}s "
-                    f"train {t3 - t2:5.1f}s")  # fmt: skip
+        _print(
+            cfg,
+            f"[{cfg.method}] round {r + 1}/{cfg.rounds}: interactions {(r + 1) * cfg.deploy_slots * z:6d}  "
+            f"real secure throughput {st.mean():7.3f} Mbit/slot{spread}  samples {int(row['samples'].mean()):4d}  "
+            f"channel err {row['channel_error_db'].mean():5.2f} dB  deploy {t1 - t0:4.1f}s fit {t2 - t1:5.1f}s "
+            f"train {t3 - t2:5.1f}s",
+        )
         if checkpoint_dir is not None and parallel.is_primary():
-            meta = {"config": _comparable(cfg, batch_desc), "warm": slam_state.warm_to_json(warm),
-                    "history": {k: [np.asarray(v).tolist() for v in vs] for k, vs in history.items()},
-                    "timings": timings}  # fmt: skip
+            meta = {
+                "config": _comparable(cfg, batch_desc),
+                "warm": slam_state.warm_to_json(warm),
+                "history": {k: [np.asarray(v).tolist() for v in vs] for k, vs in history.items()},
+                "timings": timings,
+            }
             slam_state.save(checkpoint_dir, r, state, meta)
         bar.set_postfix(secure=f"{st.mean():.2f}", samples=int(row["samples"].mean()))
         bar.update()
@@ -342,11 +420,17 @@ def run_batch(
     for k in HISTORY_KEYS:
         hist[k] = np.stack(history[k], axis=1) if history[k] else np.zeros((size, 0))
     return SlamResult(
-        config=cfg, methods=[m for m, _, _ in members], seeds=[s for _, _, s in members], history=hist,
+        config=cfg,
+        methods=[m for m, _, _ in members],
+        seeds=[s for _, _, s in members],
+        history=hist,
         variants=[(variants or [{}])[v] for _, v, _ in members],
-        timings={k: np.asarray(v) for k, v in timings.items()}, policy=state.policy, buffer=state.buffer,
-        twin=twin, wall_s=time.perf_counter() - t_start,
-    )  # fmt: skip
+        timings={k: np.asarray(v) for k, v in timings.items()},
+        policy=state.policy,
+        buffer=state.buffer,
+        twin=twin,
+        wall_s=time.perf_counter() - t_start,
+    )
 
 
 def _initial_state(real_env, cfg: SlamConfig, members, real_params, pcfg) -> slam_state.SlamState:
@@ -359,8 +443,14 @@ def _initial_state(real_env, cfg: SlamConfig, members, real_params, pcfg) -> sla
         _, env_state = real_env.reset(k_reset, params)
         policy = ppo.init_actor_critic(k_init, actor, critic, real_env.get_obs(env_state, params))
         buf = fusion.FusionBuffer.empty(cfg.buffer_capacity, fusion.ChannelSample.example(q, z))
-        return slam_state.SlamState(policy=policy, env_state=env_state, buffer=buf,
-                                    counts=jnp.zeros((2, q)), key=key, t_slot=jnp.zeros((), jnp.int32))  # fmt: skip
+        return slam_state.SlamState(
+            policy=policy,
+            env_state=env_state,
+            buffer=buf,
+            counts=jnp.zeros((2, q)),
+            key=key,
+            t_slot=jnp.zeros((), jnp.int32),
+        )
 
     seed_keys = jnp.stack([jax.random.PRNGKey(s) for _, _, s in members])
     return jax.jit(jax.vmap(one))(seed_keys, real_params)

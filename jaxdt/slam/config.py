@@ -16,6 +16,7 @@ IDEAL_BUDGETS = ("interactions", "compute")
 
 # The twin learner's settings. "default": tuned for this project's twin (docs/MODEL.md lists
 # where and why they leave Table I); "paper": Table I's learning settings (PPOConfig.paper()).
+# a table: one row per line reads better than one item per line
 _LEARNERS = {
     "default": dict(
         num_envs=64, num_steps=50, num_minibatches=8, num_epochs=4, gamma=0.95, actor_lr=3e-4,
@@ -66,18 +67,39 @@ class SlamConfig:
         check("method", self.method in METHODS, f"one of {list(METHODS)}")
         check("preset", self.preset in PRESETS, f"one of {list(PRESETS)}")
         check("ideal_budget", self.ideal_budget in IDEAL_BUDGETS, f"one of {list(IDEAL_BUDGETS)}")
-        for name in ("rounds", "deploy_slots", "twin_timesteps", "buffer_capacity", "window", "gp_steps"):
+        for name in (
+            "rounds",
+            "deploy_slots",
+            "twin_timesteps",
+            "buffer_capacity",
+            "window",
+            "gp_steps",
+        ):
             value = getattr(self, name)
             check(name, is_int(value) and value >= 1, "an integer >= 1")
         check("seed", is_int(self.seed) and 0 <= self.seed < 2**31, "an integer in [0, 2^31)")
-        check("grid_size", is_int(self.grid_size) and 4 <= self.grid_size <= 256, "an integer in [4, 256]")
-        check("motion_capacity", is_int(self.motion_capacity) and 8 <= self.motion_capacity <= 1024,
-              "an integer in [8, 1024]")  # fmt: skip
-        check("ideal_steps", self.ideal_steps is None or (is_int(self.ideal_steps) and self.ideal_steps >= 1),
-              "None or an integer >= 1")  # fmt: skip
+        check(
+            "grid_size",
+            is_int(self.grid_size) and 4 <= self.grid_size <= 256,
+            "an integer in [4, 256]",
+        )
+        check(
+            "motion_capacity",
+            is_int(self.motion_capacity) and 8 <= self.motion_capacity <= 1024,
+            "an integer in [8, 1024]",
+        )
+        check(
+            "ideal_steps",
+            self.ideal_steps is None or (is_int(self.ideal_steps) and self.ideal_steps >= 1),
+            "None or an integer >= 1",
+        )
         check("kappa", is_num(self.kappa) and self.kappa >= 0, "a number >= 0")
         check("delta_min", is_num(self.delta_min) and self.delta_min >= 0, "a number >= 0")
-        check("demand_forget", is_num(self.demand_forget) and 0.0 < self.demand_forget <= 1.0, "a number in (0, 1]")
+        check(
+            "demand_forget",
+            is_num(self.demand_forget) and 0.0 < self.demand_forget <= 1.0,
+            "a number in (0, 1]",
+        )
         check("log", isinstance(self.log, bool), "true or false")
         check("scenario", isinstance(self.scenario, dict), "a dict of ScenarioConfig overrides")
         check("ppo", isinstance(self.ppo, dict), "a dict of PPOConfig overrides")
@@ -98,7 +120,9 @@ class SlamConfig:
     def scenario_config(self) -> jaxdt.ScenarioConfig:
         return jaxdt.ScenarioConfig().replace(**self.scenario)
 
-    def ppo_config(self, env_steps: int, log_keys=("secure_throughput", "mismatch", "bonus")) -> ppo.PPOConfig:
+    def ppo_config(
+        self, env_steps: int, log_keys=("secure_throughput", "mismatch", "bonus")
+    ) -> ppo.PPOConfig:
         """The twin learner for ``env_steps`` steps (rounded down to whole updates, at least one)."""
         cfg = {**_LEARNERS[self.preset], "log_info_keys": log_keys, **self.ppo}
         cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()}  # JSON lists
@@ -120,13 +144,22 @@ class SlamConfig:
     def ideal_learner(self) -> ppo.PPOConfig:
         """Ideal PPO's learner for ``ideal_budget`` (see the field's comment)."""
         if self.ideal_budget == "compute":
-            return self.ppo_config(self.ideal_steps or self.rounds * self.twin_timesteps,
-                                   log_keys=("secure_throughput",))  # fmt: skip
+            return self.ppo_config(
+                self.ideal_steps or self.rounds * self.twin_timesteps,
+                log_keys=("secure_throughput",),
+            )
         budget = self.ideal_steps or self.rounds * self.deploy_slots
         pcfg = self.ppo_config(budget, log_keys=("secure_throughput",))
-        pcfg = dataclasses.replace(pcfg, num_envs=min(pcfg.num_envs, 4), num_steps=min(pcfg.num_steps, 25),
-                                   num_minibatches=2, total_timesteps=1 << 30)  # fmt: skip
-        return dataclasses.replace(pcfg, total_timesteps=max(pcfg.batch_size, budget // pcfg.batch_size * pcfg.batch_size))
+        pcfg = dataclasses.replace(
+            pcfg,
+            num_envs=min(pcfg.num_envs, 4),
+            num_steps=min(pcfg.num_steps, 25),
+            num_minibatches=2,
+            total_timesteps=1 << 30,
+        )
+        return dataclasses.replace(
+            pcfg, total_timesteps=max(pcfg.batch_size, budget // pcfg.batch_size * pcfg.batch_size)
+        )
 
 
 __all__ = ["DT_METHODS", "IDEAL_BUDGETS", "METHODS", "PRESETS", "SlamConfig"]

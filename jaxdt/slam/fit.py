@@ -50,7 +50,11 @@ def make_fit(area_size: float, grid_size: int, gp_steps: int, motion_capacity: i
         keep = fusion.one_per_slot(buf)
         idx = jnp.argsort(-jnp.where(keep, buf.time, -1), stable=True)[:motion_capacity]
         p = buf.payload
-        ea_prev, uav_pos, ea_pos = f64(p.ea_prev[idx]), f64(p.uav_positions[idx]), f64(p.ea_pos[idx])
+        ea_prev, uav_pos, ea_pos = (
+            f64(p.ea_prev[idx]),
+            f64(p.uav_positions[idx]),
+            f64(p.ea_pos[idx]),
+        )
         x = models.motion_inputs(ea_prev, uav_pos, area_size)
         motion = gpr.fit_arrays(x, ea_pos - ea_prev, keep[idx], key, None, num_steps=gp_steps)
         demand = models.update_demand(prior, counts[0], counts[1])

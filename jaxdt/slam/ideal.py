@@ -21,7 +21,9 @@ from jaxdt.slam.config import SlamConfig
 _CACHE: dict = {}
 
 
-def run_batch(cfg: SlamConfig, num_seeds: int = 1, scenarios: Sequence[dict] | None = None) -> SlamResult:
+def run_batch(
+    cfg: SlamConfig, num_seeds: int = 1, scenarios: Sequence[dict] | None = None
+) -> SlamResult:
     """Ideal PPO for seeds ``cfg.seed + s``, s < num_seeds, with ``cfg.ideal_learner()``.
 
     history: ``interactions`` [U] (env steps x Z after each update), ``secure_throughput``
@@ -41,14 +43,21 @@ def run_batch(cfg: SlamConfig, num_seeds: int = 1, scenarios: Sequence[dict] | N
     steps = np.asarray(out["metrics"]["timesteps"])[0]
     st = np.asarray(out["metrics"]["secure_throughput"])
     wall = time.perf_counter() - t0
-    _print(cfg, f"[ideal-ppo x{num_seeds}] {int(steps[-1] * z)} interactions: real secure throughput "
-                f"{st[:, -1].mean():.3f} Mbit/slot (mean of {num_seeds})")  # fmt: skip
+    _print(
+        cfg,
+        f"[ideal-ppo x{num_seeds}] {int(steps[-1] * z)} interactions: real secure throughput "
+        f"{st[:, -1].mean():.3f} Mbit/slot (mean of {num_seeds})",
+    )
     return SlamResult(
-        config=cfg, methods=["ideal-ppo"] * num_seeds, seeds=[cfg.seed + s for s in range(num_seeds)],
+        config=cfg,
+        methods=["ideal-ppo"] * num_seeds,
+        seeds=[cfg.seed + s for s in range(num_seeds)],
         history={"interactions": (steps * z).astype(np.int64), "secure_throughput": st},
-        timings={"train": np.asarray([wall])}, policy=out["train_state"].params, wall_s=wall,
+        timings={"train": np.asarray([wall])},
+        policy=out["train_state"].params,
+        wall_s=wall,
         variants=[{}] * num_seeds,
-    )  # fmt: skip
+    )
 
 
 __all__ = ["run_batch"]

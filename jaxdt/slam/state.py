@@ -72,16 +72,24 @@ def warm_to_json(warm) -> dict | None:
         return None
     params, x_scale, y_std = warm
     as_list = lambda a: np.asarray(a, np.float64).tolist()  # noqa: E731  (repr is exact)
-    return {"amplitude": as_list(params.amplitude), "length_scale": as_list(params.length_scale),
-            "noise": as_list(params.noise), "x_scale": as_list(x_scale), "y_std": as_list(y_std)}  # fmt: skip
+    return {
+        "amplitude": as_list(params.amplitude),
+        "length_scale": as_list(params.length_scale),
+        "noise": as_list(params.noise),
+        "x_scale": as_list(x_scale),
+        "y_std": as_list(y_std),
+    }
 
 
 def warm_from_json(w: dict | None):
     if w is None:
         return None
     f64 = lambda v: np.asarray(v, np.float64)  # noqa: E731
-    return (gpr.GPParams(f64(w["amplitude"]), f64(w["length_scale"]), f64(w["noise"])),
-            f64(w["x_scale"]), f64(w["y_std"]))  # fmt: skip
+    return (
+        gpr.GPParams(f64(w["amplitude"]), f64(w["length_scale"]), f64(w["noise"])),
+        f64(w["x_scale"]),
+        f64(w["y_std"]),
+    )
 
 
 def save(folder, round_index: int, state: SlamState, meta: dict) -> pathlib.Path:
@@ -100,7 +108,9 @@ def save(folder, round_index: int, state: SlamState, meta: dict) -> pathlib.Path
         os.fsync(f.fileno())
     if final.exists():  # a rerun of a round that was already saved: replace it whole
         shutil.rmtree(final)
-    os.rename(tmp, final)  # the commit point: before it the old checkpoint stands, after it this one
+    os.rename(
+        tmp, final
+    )  # the commit point: before it the old checkpoint stands, after it this one
     for r in _rounds(folder)[:-KEEP]:
         shutil.rmtree(folder / f"round-{r:05d}", ignore_errors=True)
     for stray in folder.glob(".round-*.tmp"):  # temporaries of killed saves
@@ -119,4 +129,13 @@ def load(folder, like: SlamState) -> tuple[SlamState, dict]:
     return ckpt.restore(path / "arrays", like), meta
 
 
-__all__ = ["KEEP", "SlamState", "has_checkpoint", "latest_round", "load", "save", "warm_from_json", "warm_to_json"]
+__all__ = [
+    "KEEP",
+    "SlamState",
+    "has_checkpoint",
+    "latest_round",
+    "load",
+    "save",
+    "warm_from_json",
+    "warm_to_json",
+]

@@ -203,9 +203,16 @@ def fit(
     X, Y, mask, single = _as_arrays(X, Y, mask)
     key = jax.random.PRNGKey(0) if key is None else key
     model = _fit_jit(
-        X, Y, mask, key, jnp.asarray(lr, jnp.float32), num_steps=num_steps,
-        hidden=tuple(int(h) for h in hidden), ensemble=int(ensemble), batch_size=batch_size,
-    )  # fmt: skip
+        X,
+        Y,
+        mask,
+        key,
+        jnp.asarray(lr, jnp.float32),
+        num_steps=num_steps,
+        hidden=tuple(int(h) for h in hidden),
+        ensemble=int(ensemble),
+        batch_size=batch_size,
+    )
     return model.replace(single_output=single)
 
 
@@ -279,4 +286,3 @@ def fit_channel_map_dnn(X, Y, mask, area_size: float, grid_size: int = 48, **opt
         cell=jnp.asarray(area_size / (grid_size - 1), jnp.float32),
     )
     return cmap, model
-

@@ -346,8 +346,9 @@ def _fit(X, Y, mask, key, init, num_steps: int, fit_subset: int, tol: float) -> 
 _fit_jit = jax.jit(_fit, static_argnames=("num_steps", "fit_subset", "tol"))
 
 
-def fit_arrays(X, Y, mask, key, init=None, *, num_steps: int = 50, fit_subset: int = 512,
-               tol: float = 1e-6) -> GPModel:
+def fit_arrays(
+    X, Y, mask, key, init=None, *, num_steps: int = 50, fit_subset: int = 512, tol: float = 1e-6
+) -> GPModel:
     """`fit` for traced code: X [C, d], Y [C, K] float64, mask [C] bool, key; init None or
     (GPParams, x_scale [], y_std [K]) of a previous model. Call it inside ``jax.enable_x64``
     (under jit and vmap: DT-SLAM fits every seed's twin in one program). Always multi-output."""
@@ -410,7 +411,9 @@ def fit(
 def warm_start(model: GPModel) -> tuple:
     """What ``fit(..., init=)`` carries over from a previous model: (params, x_scale, y_std),
     float64 host arrays -- small enough to checkpoint instead of the whole model."""
-    return jax.tree.map(lambda a: np.asarray(a, np.float64), (model.params, model.x_scale, model.y_std))
+    return jax.tree.map(
+        lambda a: np.asarray(a, np.float64), (model.params, model.x_scale, model.y_std)
+    )
 
 
 def _lml_public(params, X, Y, mask, units):

@@ -86,7 +86,9 @@ def query_channel(cmap: ChannelMap, pos: jax.Array) -> tuple[jax.Array, jax.Arra
     return bilinear(cmap.mean_db, pos, cmap.cell).T, bilinear(cmap.var, pos, cmap.cell)
 
 
-def interpolation_error(cmap: ChannelMap, model, area_size: float, num: int = 2000, seed: int = 0) -> dict:
+def interpolation_error(
+    cmap: ChannelMap, model, area_size: float, num: int = 2000, seed: int = 0
+) -> dict:
     """Grid interpolation vs the exact posterior at uniformly drawn points (dB and variance)."""
     pts = np.random.default_rng(seed).uniform(0.0, area_size, (num, 2))
     mean, var = gpr.predict(model, pts)
@@ -127,7 +129,9 @@ def fit_motion(ea_pos, uav_pos, ea_next, mask, area_size: float, **gp_options) -
     return MotionModel(gp=gpr.astype(gpr.fit(x, y, mask, **gp_options), jnp.float32))
 
 
-def predict_motion(model: MotionModel, ea_pos: jax.Array, uav_pos: jax.Array, area_size) -> tuple[jax.Array, jax.Array]:
+def predict_motion(
+    model: MotionModel, ea_pos: jax.Array, uav_pos: jax.Array, area_size
+) -> tuple[jax.Array, jax.Array]:
     """One query inside a rollout: ea_pos [2], uav_pos [Z, 2] -> (displacement [2] m, var [] standardised)."""
     mean, var = gpr.predict(model.gp, motion_inputs(ea_pos, uav_pos, area_size)[None, :])
     return mean[0], var[0]

@@ -37,6 +37,7 @@ import numpy as np
 
 JAM_SCHEMES = ("mode_switching", "fixed_jamming", "no_jamming")
 FOLLOWERS = ("best_response", "static", "patrol", "follow_nearest")
+# a table: one row per line reads better than one item per line
 INFO_KEYS = (
     "throughput", "eavesdropped", "secure_throughput", "generated", "collected", "delivered",
     "dropped", "queued", "buffered", "penalty_collision", "penalty_speed",
@@ -127,8 +128,12 @@ class NumpyEnv:
         # candidate geometry for the EA-UAV's links: rows = the GUs, then the LE-UAVs
         n = self.N
         self._hcol = np.concatenate([np.full(q, self.h2), np.zeros(z)])[:, None]  # [N, 1]
-        self._slope = np.concatenate([np.full(q, 0.5 * cfg.alpha_g2u), np.full(z, self.half_a_u2u)])[:, None]  # fmt: skip
-        self._lnc = np.concatenate([np.full(q, math.log(self.p_gu) + ln_ref), np.full(z, self.ln_pref_uav)])[:, None]  # fmt: skip
+        self._slope = np.concatenate(
+            [np.full(q, 0.5 * cfg.alpha_g2u), np.full(z, self.half_a_u2u)]
+        )[:, None]
+        self._lnc = np.concatenate(
+            [np.full(q, math.log(self.p_gu) + ln_ref), np.full(z, self.ln_pref_uav)]
+        )[:, None]
         self._pts = np.zeros((n, 2))  # [N, 2]: GU positions, then this slot's LE-UAV positions
         # best-response candidate offsets [I-12]
         self.rings, self.angles = int(cfg.ea_rings), int(cfg.ea_angles)
@@ -327,9 +332,17 @@ class NumpyEnv:
             if self.refine and fs[f] > best:
                 choice, best = fine[f], fs[f]
             if record:
-                details = {"coarse": coarse, "coarse_expected": ce, "coarse_scores": cs,
-                           "best_coarse": b, "fine": fine, "fine_expected": fe, "fine_scores": fs,
-                           "choice": choice.copy(), "choice_score": float(best)}  # fmt: skip
+                details = {
+                    "coarse": coarse,
+                    "coarse_expected": ce,
+                    "coarse_scores": cs,
+                    "best_coarse": b,
+                    "fine": fine,
+                    "fine_expected": fe,
+                    "fine_scores": fs,
+                    "choice": choice.copy(),
+                    "choice_score": float(best),
+                }
         return choice.copy(), details
 
     # --- one slot --------------------------------------------------------------------------------
@@ -379,7 +392,10 @@ class NumpyEnv:
         elif kind == "patrol":
             th = self.max_step / max(self.patrol_r, 1.0) * (time + 1.0)
             c = 0.5 * self.area
-            ea = self._limit_step(ea_pos, np.array([c + self.patrol_r * math.cos(th), c + self.patrol_r * math.sin(th)]))  # fmt: skip
+            ea = self._limit_step(
+                ea_pos,
+                np.array([c + self.patrol_r * math.cos(th), c + self.patrol_r * math.sin(th)]),
+            )
         else:  # follow_nearest: 2 d_m short of the nearest LE-UAV
             dd = uav - ea_pos
             dist = np.sqrt(_sum(dd * dd, 1))
@@ -416,27 +432,50 @@ class NumpyEnv:
         close = float(_sum(d2e < self.dmin2))  # LE-UAVs within d_m (20)
         ea_reward = big_e - self.mu_e * self.mu1 * close  # scripted/BR followers never speed [I-9]
         new_state = {
-            "time": time + 1.0, "uav_pos": uav, "ea_pos": ea, "queue": new_queue,
-            "buffer": new_buffer, "g2u_db": g2u_db, "rate_gu_e": rate_gu_e, "rate_uu_e": rate_uu_e,
-        }  # fmt: skip
+            "time": time + 1.0,
+            "uav_pos": uav,
+            "ea_pos": ea,
+            "queue": new_queue,
+            "buffer": new_buffer,
+            "g2u_db": g2u_db,
+            "rate_gu_e": rate_gu_e,
+            "rate_uu_e": rate_uu_e,
+        }
         extras = {
-            "throughput": u, "eavesdropped": big_e, "secure_throughput": big_u,
-            "generated": float(_sum(arrivals)), "collected": float(_sum(collected_q)),
-            "delivered": u, "dropped": float(_sum(dropped)), "queued": float(_sum(new_queue)),
-            "buffered": float(_sum(new_buffer)), "penalty_collision": r_f, "penalty_speed": r_v,
-            "reward": reward, "ea_reward": ea_reward,
-        }  # fmt: skip
+            "throughput": u,
+            "eavesdropped": big_e,
+            "secure_throughput": big_u,
+            "generated": float(_sum(arrivals)),
+            "collected": float(_sum(collected_q)),
+            "delivered": u,
+            "dropped": float(_sum(dropped)),
+            "queued": float(_sum(new_queue)),
+            "buffered": float(_sum(new_buffer)),
+            "penalty_collision": r_f,
+            "penalty_speed": r_v,
+            "reward": reward,
+            "ea_reward": ea_reward,
+        }
         details = None
         if record:
             tau = tau_n[1] / self.bwl
             outcome = {
-                "rate_gu": rate_gu, "rate_gu_e": rate_gu_e, "rate_uu": rate_uu,
-                "rate_uu_e": rate_uu_e, "collected": collected, "sent": sent,
-                "relayed_in": relayed_in, "leak_gu": tau[:q] * _min(rate_gu_e, _sum(rate_gu, 1)),
-                "leak_uav": tau[q:] * _min(rate_uu_e, rate_z), "queue": new_queue,
-                "buffer": new_buffer, "dropped": dropped, "throughput": u, "eavesdropped": big_e,
+                "rate_gu": rate_gu,
+                "rate_gu_e": rate_gu_e,
+                "rate_uu": rate_uu,
+                "rate_uu_e": rate_uu_e,
+                "collected": collected,
+                "sent": sent,
+                "relayed_in": relayed_in,
+                "leak_gu": tau[:q] * _min(rate_gu_e, _sum(rate_gu, 1)),
+                "leak_uav": tau[q:] * _min(rate_uu_e, rate_z),
+                "queue": new_queue,
+                "buffer": new_buffer,
+                "dropped": dropped,
+                "throughput": u,
+                "eavesdropped": big_e,
                 "secure_throughput": big_u,
-            }  # fmt: skip
+            }
             details = {"outcome": outcome, "follower": follower, "p_e": self.mu1 * close}
         return new_state, extras, pu2f, pg[1], details
 
@@ -474,10 +513,15 @@ class NumpyEnv:
         # the take-off measurement of the G2U gains: fading-free
         g2u_db = self._path_loss_db(uav) + self._shadow_db(uav)
         self.state = {
-            "time": 0.0, "uav_pos": uav, "ea_pos": ea,
-            "queue": np.full(self.Q, float(self.cfg.initial_queue_mbit)), "buffer": np.zeros(z),
-            "g2u_db": g2u_db, "rate_gu_e": np.zeros(self.Q), "rate_uu_e": np.zeros(z),
-        }  # fmt: skip
+            "time": 0.0,
+            "uav_pos": uav,
+            "ea_pos": ea,
+            "queue": np.full(self.Q, float(self.cfg.initial_queue_mbit)),
+            "buffer": np.zeros(z),
+            "g2u_db": g2u_db,
+            "rate_gu_e": np.zeros(self.Q),
+            "rate_uu_e": np.zeros(z),
+        }
         return self.observe(self.state)
 
     def step(self, action: dict):
@@ -510,8 +554,14 @@ class NumpyEnv:
             [f(exo["fading_uav"], np.float64), f(exo["fading_ea"], np.float64)[:, None, :]], axis=1
         )
         new, extras, _, _, details = self._slot(
-            float(state["time"]), f(state["uav_pos"], np.float64), f(state["ea_pos"], np.float64),
-            f(state["queue"], np.float64), f(state["buffer"], np.float64), action, fading,
-            f(exo["arrivals"], np.float64), record=True,
-        )  # fmt: skip
+            float(state["time"]),
+            f(state["uav_pos"], np.float64),
+            f(state["ea_pos"], np.float64),
+            f(state["queue"], np.float64),
+            f(state["buffer"], np.float64),
+            action,
+            fading,
+            f(exo["arrivals"], np.float64),
+            record=True,
+        )
         return new, extras, details

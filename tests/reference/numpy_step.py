@@ -433,8 +433,13 @@ def eavesdropper_side(cfg: dict, plan: dict, dec: dict, g2e: np.ndarray, u2e: np
         if f >= 0:
             leak_uav[z] = leaked(plan["sent"][z], plan["rate_uu"][z, f], rate_uu_e[z])
     eavesdropped = float(leak_gu.sum() + leak_uav.sum())  # E(t) (11)
-    return {"rate_gu_e": rate_gu_e, "rate_uu_e": rate_uu_e, "leak_gu": leak_gu, "leak_uav": leak_uav,
-            "eavesdropped": eavesdropped}  # fmt: skip
+    return {
+        "rate_gu_e": rate_gu_e,
+        "rate_uu_e": rate_uu_e,
+        "leak_gu": leak_gu,
+        "leak_uav": leak_uav,
+        "eavesdropped": eavesdropped,
+    }
 
 
 def gu_queue_update(queue, collected: np.ndarray, arrivals) -> np.ndarray:
@@ -638,10 +643,18 @@ def reference_best_response_scores(
     if bool(cfg["ea_refine"]) and fine_scores.max() > choice_score:
         choice, choice_score = fine[int(np.argmax(fine_scores))], fine_scores.max()
     return {
-        "coarse": coarse, "coarse_expected": coarse_expected, "coarse_scores": coarse_scores,
-        "best_coarse": best, "fine": fine, "fine_expected": fine_expected, "fine_scores": fine_scores,
-        "choice": choice, "choice_score": float(choice_score), "plan": plan, "dec": dec,
-    }  # fmt: skip
+        "coarse": coarse,
+        "coarse_expected": coarse_expected,
+        "coarse_scores": coarse_scores,
+        "best_coarse": best,
+        "fine": fine,
+        "fine_expected": fine_expected,
+        "fine_scores": fine_scores,
+        "choice": choice,
+        "choice_score": float(choice_score),
+        "plan": plan,
+        "dec": dec,
+    }
 
 
 def move_eavesdropper(cfg: dict, state: dict, action: dict, uav_pos: np.ndarray):
@@ -718,12 +731,28 @@ def reference_step(cfg_numbers: dict, state: dict, action: dict, exo: dict, ea_p
         "ea_reward": ea_reward,
     }
     outcome = {  # the SlotOutcome fields
-        "rate_gu": plan["rate_gu"], "rate_gu_e": eve["rate_gu_e"], "rate_uu": plan["rate_uu"],
-        "rate_uu_e": eve["rate_uu_e"], "collected": plan["collected"], "sent": plan["sent"],
-        "relayed_in": plan["relayed_in"], "leak_gu": eve["leak_gu"], "leak_uav": eve["leak_uav"],
-        "queue": queue, "buffer": buffer, "dropped": dropped, "throughput": u,
-        "eavesdropped": big_e, "secure_throughput": big_u,
-    }  # fmt: skip
-    details = {"decoded": dec, "channels": ch, "plan": plan, "outcome": outcome, "p_e": p_e,
-               "follower": follower_details}  # fmt: skip
+        "rate_gu": plan["rate_gu"],
+        "rate_gu_e": eve["rate_gu_e"],
+        "rate_uu": plan["rate_uu"],
+        "rate_uu_e": eve["rate_uu_e"],
+        "collected": plan["collected"],
+        "sent": plan["sent"],
+        "relayed_in": plan["relayed_in"],
+        "leak_gu": eve["leak_gu"],
+        "leak_uav": eve["leak_uav"],
+        "queue": queue,
+        "buffer": buffer,
+        "dropped": dropped,
+        "throughput": u,
+        "eavesdropped": big_e,
+        "secure_throughput": big_u,
+    }
+    details = {
+        "decoded": dec,
+        "channels": ch,
+        "plan": plan,
+        "outcome": outcome,
+        "p_e": p_e,
+        "follower": follower_details,
+    }
     return new_state, extras, details
