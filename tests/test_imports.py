@@ -45,7 +45,7 @@ LAYERS = {
     "jaxdt.experiments": 6,
     "jaxdt.cli": 7,
     "jaxdt.__main__": 7,
-}  # fmt: skip  (a table: one layer per line reads better than one name per line)
+}
 
 
 def module_name(path: pathlib.Path) -> str:
