@@ -6,8 +6,11 @@
 - The follower learns: against a fixed (untrained, i.e. random) leader, PPO on the FollowerView
   eavesdrops clearly more than the untrained (random) follower. Broken views, rewards or
   observations make this fail.
-- Alternating phases compile each side's learner once (opponents, seeds and jamming schemes
-  are data); the curves and the equilibrium diagnostic are well formed and finite.
+- Alternating phases compile each side's learner once per batch size (opponents, seeds and
+  jamming schemes are data); the curves and the equilibrium diagnostic are well formed and
+  finite.
+- Seeds run as one batch, and seed s of a batch starts as the single run with PRNGKey(s):
+  same initial evaluation, same first phase.
 """
 
 from __future__ import annotations
@@ -121,11 +124,13 @@ def _guard_follower(fn):
 
 
 BUILT: list[str] = []
+SEEDS = 2  # every batched call of the guarded learners uses this batch size (one trace each)
 
 
 @pytest.fixture(scope="module")
 def alternating():
-    """Two seeds and a second jamming scheme, each side's learner guarded against a second trace."""
+    """A batch of two seeds per jamming scheme (the second scheme with one phase), each side's
+    learner guarded against a second trace. -> the runs of both batches, four dicts."""
     real = ppo.make_train
 
     def guarded(config, env, *args, **kwargs):
@@ -137,10 +142,9 @@ def alternating():
     chex.clear_trace_counter()
     ppo.make_train = guarded
     try:
-        runs = [
-            sg.train_stackelberg(TINY, jax.random.PRNGKey(0)),
-            sg.train_stackelberg(sg.with_scheme(TINY, "no_jamming"), jax.random.PRNGKey(1)),
-        ]
+        no_jamming = dataclasses.replace(sg.with_scheme(TINY, "no_jamming"), phases=1)
+        runs = sg.train_stackelberg_batch(TINY, sg.seed_keys(SEEDS))
+        runs += sg.train_stackelberg_batch(no_jamming, sg.seed_keys(SEEDS, start=2))
     finally:
         ppo.make_train = real
     return runs
@@ -149,16 +153,21 @@ def alternating():
 def test_alternating_phases_compile_once_per_side(alternating):
     # one game, two learners (built once, traced once each): seeds and schemes are data
     assert len(sg._CACHE) == 1 and sorted(BUILT) == ["SecureUAV-Follower-v0", "SecureUAV-Leader-v0"]
+    assert len(alternating) == 2 * SEEDS
     for out in alternating:
+        phases = out["config"].phases
         sides = [p["side"] for p in out["phases"]]
-        assert sides == ["leader", "follower"] * TINY.phases
+        assert sides == ["leader", "follower"] * phases
         c = out["curves"]
         lp, fp = TINY.ppo_config("leader"), TINY.ppo_config("follower")
-        assert len(c["step"]) == TINY.phases * (lp.num_updates + fp.num_updates)
+        assert len(c["step"]) == phases * (lp.num_updates + fp.num_updates)
         assert np.all(np.diff(c["step"]) > 0)
         assert out["phases"][-1]["end_step"] == c["step"][-1]
         for k in ("leader_reward", "follower_reward", "secure_throughput", "eavesdropped"):
-            assert np.isfinite(c[k]).all(), k
+            assert len(c[k]) == len(c["step"]) and np.isfinite(c[k]).all(), k
+    # the seeds of a batch are different runs
+    a, b = alternating[0]["curves"], alternating[1]["curves"]
+    assert a["leader_reward"] != b["leader_reward"]
 
 
 def test_equilibrium_diagnostic_is_finite(alternating):
@@ -180,28 +189,55 @@ def test_equilibrium_diagnostic_is_finite(alternating):
 
 def test_follower_learns_to_eavesdrop_a_fixed_leader(alternating):
     cfg = sg.with_scheme(TINY, "no_jamming")  # the leader always transmits: plenty to intercept
-    game = sg.make_game(cfg)  # the compiled learner of the fixture (schemes are data)
-    leader = sg.init_side(
-        jax.random.PRNGKey(10), game.leader_pcfg, game.leader_view, game.leader_params
-    )
-    params = game.follower_env_params(leader["actor"])
-    random_follower = sg.init_side(
-        jax.random.PRNGKey(11), game.follower_pcfg, game.follower_view, params
+    game = sg.make_game(cfg)  # the compiled (batched) learner of the fixture: schemes are data
+
+    def init(key, pcfg, view, params):  # SEEDS independent networks, the batch the learner takes
+        return jax.vmap(lambda k: sg.init_side(k, pcfg, view, params))(jax.random.split(key, SEEDS))
+
+    leader = init(jax.random.PRNGKey(10), game.leader_pcfg, game.leader_view, game.leader_params)
+    random_follower = init(
+        jax.random.PRNGKey(11), game.follower_pcfg, game.follower_view, game.follower_params
     )
     follower = random_follower
     for i in range(6):  # six warm-started phases (19k steps) against the same fixed leader
-        follower = game.train_follower(jax.random.PRNGKey(20 + i), params, follower)[
+        keys = jax.random.split(jax.random.PRNGKey(20 + i), SEEDS)
+        follower = game.train_follower(keys, game.follower_params, leader["actor"], follower)[
             "train_state"
         ].params
-    key = jax.random.PRNGKey(99)
-    before = game.evaluate(leader["actor"], random_follower["actor"], game.leader_params, key)
-    after = game.evaluate(leader["actor"], follower["actor"], game.leader_params, key)
-    gain = sg.paired_gain(before["follower_reward"], after["follower_reward"])
-    # measured: +21..27% (4 seeds), 7.5..7.9 paired standard errors
-    assert gain["gain"] > 4 * gain["gain_se"] and gain["relative_gain"] > 0.1, gain
-    # it eavesdrops more, and so the leaders' secure throughput falls
-    assert float(after["eavesdropped"].mean()) > float(before["eavesdropped"].mean())
-    assert float(after["secure_throughput"].mean()) < float(before["secure_throughput"].mean())
+    keys = jax.random.split(jax.random.PRNGKey(99), SEEDS)
+    before = game.evaluate(leader["actor"], random_follower["actor"], game.leader_params, keys)
+    after = game.evaluate(leader["actor"], follower["actor"], game.leader_params, keys)
+    for s in range(SEEDS):  # every seed of the batch learns
+        gain = sg.paired_gain(before["follower_reward"][s], after["follower_reward"][s])
+        assert gain["gain"] > 4 * gain["gain_se"] and gain["relative_gain"] > 0.1, (s, gain)
+        # it eavesdrops more, and so the leaders' secure throughput falls
+        assert float(after["eavesdropped"][s].mean()) > float(before["eavesdropped"][s].mean())
+        assert float(after["secure_throughput"][s].mean()) < float(
+            before["secure_throughput"][s].mean()
+        )
+
+
+def test_seed_of_a_batch_starts_as_the_single_run(alternating):
+    """Seed 1 of the fixture's batch of 2 vs ``train_stackelberg(cfg, PRNGKey(1))``: the same
+    initial evaluation and the same first (leader) phase, curves and evaluation."""
+    # the fixture's learners allow one trace, of batch size SEEDS; a single run is batch size 1
+    sg._CACHE.clear()
+    single = sg.train_stackelberg(
+        dataclasses.replace(TINY, phases=1, diagnostic=False), jax.random.PRNGKey(1)
+    )
+    batched = alternating[1]
+    close = dict(rtol=1e-4, atol=1e-6)
+    for k, v in single["initial_eval"].items():
+        np.testing.assert_allclose(batched["initial_eval"][k], v, **close, err_msg=k)
+    first = [i for i, p in enumerate(batched["curves"]["phase"]) if p == 0]
+    assert [i for i, p in enumerate(single["curves"]["phase"]) if p == 0] == first
+    for k in ("step", "leader_reward", "follower_reward", "secure_throughput", "eavesdropped"):
+        b = np.asarray(batched["curves"][k])[first]
+        np.testing.assert_allclose(b, np.asarray(single["curves"][k])[first], **close, err_msg=k)
+    for k, v in single["phases"][0]["eval"].items():
+        np.testing.assert_allclose(batched["phases"][0]["eval"][k], v, **close, err_msg=k)
+    with pytest.raises(ValueError, match="keys must be"):
+        sg.train_stackelberg_batch(TINY, jax.random.PRNGKey(0))  # one key, not [S, 2]
 
 
 def test_config_errors_name_the_field():

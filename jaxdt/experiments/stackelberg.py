@@ -1,14 +1,16 @@
 """Fig. "DT improves the learning performance" (b): the multi-stage Stackelberg training process.
 
 The LE-UAVs and the EA-UAV learn in alternating PPO phases (``jaxdt.rl.stackelberg``) in the
-real environment. Per jamming scheme and over seeds: both sides' per-slot rewards per PPO
-update vs training steps (mean and 95% CI, phase boundaries marked), their evaluations after
-every phase, and the equilibrium diagnostic (what ONE more best-response phase of each side
-against the final opponent gains). The paper shows DT-RPPO / DT-PPO / Ideal PPO leaders in this
+real environment. Per jamming scheme, over seeds run as one batch (``train_stackelberg_batch``;
+seed s is the single run with PRNGKey(s)): both sides' per-slot rewards per PPO update vs
+training steps (mean and 95% CI, phase boundaries marked), their evaluations after every phase,
+and the equilibrium diagnostic (what ONE more best-response phase of each side against the final
+opponent gains). The paper shows DT-RPPO / DT-PPO / Ideal PPO leaders in this
 figure; here the leader learns with PPO in the real env (the alternation itself is the subject).
 
 JSON/CSV hold the raw per-update curves; the PNG averages them over one episode's worth of
-updates within each phase (``episode_smooth``). Phase seconds include compilation the first time.
+updates within each phase (``episode_smooth``). Phase seconds include compilation the first time;
+``train_seconds_per_seed`` is the batch's training time divided by its seeds (amortised).
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ import csv
 import dataclasses
 import time
 
-import jax
 import numpy as np
 
 from jaxdt.experiments import common, plots
@@ -44,7 +45,7 @@ def base_config(quick: bool) -> sg.StackelbergConfig:
             eval_envs=8,
             log=False,
         )
-    # the paper's scenario (30 GUs, 3 LE-UAVs, T = 100); ~1.2 min per seed and scheme on 2 cores
+    # the paper's scenario (30 GUs, 3 LE-UAVs, T = 100)
     return sg.StackelbergConfig(
         phases=5, leader_timesteps=64_000, follower_timesteps=32_000, eval_envs=32
     )
@@ -60,7 +61,8 @@ GAIN_KEYS = ("leader", "follower", "leader_under_new_follower", "follower_under_
 
 
 def summarise(runs: list[dict]) -> dict:
-    """Seeds of one scheme -> curves, per-phase evaluations and gains as mean and 95% CI."""
+    """The seeds of one scheme's batch -> curves, per-phase evaluations and gains as mean and
+    95% CI."""
     step = np.asarray(runs[0]["curves"]["step"])
     curves = {"step": step, "phase": runs[0]["curves"]["phase"], "side": runs[0]["curves"]["side"]}
     for k in CURVE_KEYS:
@@ -86,7 +88,8 @@ def summarise(runs: list[dict]) -> dict:
             mean, half = common.mean_ci([r["equilibrium"][name][k] for r in runs])
             equilibrium[name][k] = {"mean": float(mean), "ci95": float(half)}
         equilibrium[name]["per_seed_gain_se"] = [r["equilibrium"][name]["gain_se"] for r in runs]
-    seconds = [sum(p["seconds"] for p in r["phases"]) for r in runs]
+    # a phase's seconds are the whole batch's: each seed's share is 1 / len(runs) of them
+    seconds = [sum(p["seconds"] for p in r["phases"]) / len(runs) for r in runs]
     return {
         "curves": curves,
         "phases": phases,
@@ -173,12 +176,10 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
     t0 = time.perf_counter()
     for scheme in schemes(quick):
         cfg = sg.with_scheme(base, scheme)
-        runs = []
-        for s in range(seeds):
-            out_s = sg.train_stackelberg(cfg, jax.random.PRNGKey(s))
+        runs = sg.train_stackelberg_batch(cfg, sg.seed_keys(seeds))  # one batch per scheme
+        for out_s in runs:  # drop what is not JSON (networks, the config object)
             for k in ("leader_params", "follower_params", "config"):
                 out_s.pop(k)
-            runs.append(out_s)
         results[scheme] = summarise(runs)
         raw[scheme] = runs
     wall = time.perf_counter() - t0

@@ -6,7 +6,13 @@ learns with PPO against the current leader (``FollowerView``). Each phase warm-s
 from that side's previous networks (fresh optimiser). The opponent's policy parameters are data
 in the view's params, so every phase of a side reuses one compiled ``train``.
 
-    out = train_stackelberg(StackelbergConfig(phases=3), jax.random.PRNGKey(0))
+Seeds run as one batch: every phase (both learners, the evaluations, the best-response
+diagnostic) is ``jax.vmap`` of the compiled pieces over a leading seed axis, so S seeds are one
+program per phase instead of S runs one after another. Only the phases are a Python loop (they
+alternate sides, i.e. they call different programs). ``train_stackelberg`` is the S = 1 case.
+
+    runs = train_stackelberg_batch(StackelbergConfig(phases=3), seed_keys(4))  # 4 dicts
+    out = train_stackelberg(StackelbergConfig(phases=3), jax.random.PRNGKey(0))  # == runs[0]
     out["curves"]["leader_reward"], out["curves"]["follower_reward"]   # per PPO update
     out["equilibrium"]["leader"]["gain"], out["equilibrium"]["follower"]["gain"]
 
@@ -135,7 +141,21 @@ _CACHE: dict = {}
 
 @dataclass(frozen=True)
 class Game:
-    """Both views, their PPO configs, their base params and the compiled functions."""
+    """Both views, their PPO configs, their base params and the compiled functions.
+
+    The compiled functions are batched over a leading seed axis S (``jax.vmap`` inside
+    ``jax.jit``): per seed its key, the opponent's actor and the learner's own networks; the
+    base params (the scenario, with the jamming scheme as data) are shared by the batch.
+
+    - ``train_leader(keys [S, 2], leader_params, follower actors [S, ...], leader nets [S, ...])
+      -> {"train_state", "metrics"}`` with a leading S on every leaf (metrics [S, num_updates]);
+    - ``train_follower(keys, follower_params, leader actors [S, ...], follower nets [S, ...])``
+      likewise;
+    - ``evaluate(leader actors [S, ...], follower actors [S, ...], leader_params, keys [S, 2])
+      -> dict of [S, eval_envs]`` per-env means (``make_evaluate``, per seed).
+
+    One compile per side and batch size S; opponents, seeds and schemes are data.
+    """
 
     leader_view: LeaderView
     follower_view: FollowerView
@@ -143,9 +163,9 @@ class Game:
     follower_pcfg: ppo.PPOConfig
     leader_params: Any  # EnvParams of the scenario (follower_params: None; filled per phase)
     follower_params: Any  # FollowerParams of the scenario (leader_params: None)
-    train_leader: Any  # jit(train)(key, leader view params, init_params)
+    train_leader: Any  # jit(vmap(train)) over seeds, see above
     train_follower: Any
-    evaluate: Any  # jit: (leader actor, follower actor, EnvParams, key) -> per-env means
+    evaluate: Any  # jit(vmap(evaluate)) over seeds
 
     def leader_env_params(self, follower_actor):
         return self.leader_params.replace(follower_params=follower_actor)
@@ -177,16 +197,23 @@ def make_game(cfg: StackelbergConfig) -> Game:
         # example opponents: only their shapes matter (the values passed per phase are traced)
         f_nets = init_side(jax.random.PRNGKey(0), fp, follower_view, follower_params)
         l_nets = init_side(jax.random.PRNGKey(0), lp, leader_view, leader_params)
-        train_leader = jax.jit(
-            ppo.make_train(lp, leader_view, leader_params.replace(follower_params=f_nets["actor"]))
+        train_leader = batch_over_seeds(
+            ppo.make_train(lp, leader_view, leader_params.replace(follower_params=f_nets["actor"])),
+            "follower_params",
         )
-        train_follower = jax.jit(
+        train_follower = batch_over_seeds(
             ppo.make_train(
                 fp, follower_view, follower_params.replace(leader_params=l_nets["actor"])
-            )
+            ),
+            "leader_params",
         )
         slots = cfg.eval_episodes * scenario.episode_length
-        evaluate = make_evaluate(leader_view, leader_act, cfg.eval_envs, slots)
+        evaluate = jax.jit(
+            jax.vmap(
+                make_evaluate(leader_view, leader_act, cfg.eval_envs, slots),
+                in_axes=(0, 0, None, 0),
+            )
+        )
         _CACHE[key] = Game(
             leader_view,
             follower_view,
@@ -204,6 +231,29 @@ def make_game(cfg: StackelbergConfig) -> Game:
         leader_params=game.leader_view.make_params(scenario),
         follower_params=game.follower_view.make_params(scenario),
     )
+
+
+def batch_over_seeds(train, opponent: str):
+    """``train`` (of ``ppo.make_train``) -> jit(vmap) over seeds of
+    ``(keys [S, 2], base params, opponent actors [S, ...], init nets [S, ...])``.
+
+    The opponent's actor goes into the field ``opponent`` of the base params inside the
+    vmapped function, so the base params stay unbatched (shared by the batch) while each seed
+    trains against its own opponent. Only the train state and the metrics come back: the
+    runner's envs are not needed after a phase (the next one resets them).
+    """
+
+    def one(key, base, opponent_actor, init_params):
+        out = train(key, base.replace(**{opponent: opponent_actor}), init_params)
+        return {"train_state": out["train_state"], "metrics": out["metrics"]}
+
+    return jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0)))
+
+
+def seed_keys(seeds: int, start: int = 0) -> jax.Array:
+    """[seeds, 2] keys ``PRNGKey(start + i)``: the batch whose seed i is the single run with
+    ``PRNGKey(start + i)``."""
+    return jax.vmap(jax.random.PRNGKey)(jnp.arange(start, start + seeds))
 
 
 def init_side(key, pcfg: ppo.PPOConfig, view, params) -> dict:
@@ -273,55 +323,95 @@ def paired_gain(before: np.ndarray, after: np.ndarray) -> dict[str, float]:
 
 
 # --- the alternation --------------------------------------------------------------------------------
-def train_stackelberg(cfg: StackelbergConfig, key: jax.Array | None = None) -> dict:
-    """Alternate ``cfg.phases`` leader and follower phases (leader first), then the diagnostic.
+CURVE_FIELDS = (
+    "leader_reward",
+    "follower_reward",
+    "secure_throughput",
+    "eavesdropped",
+    "episode_return",
+)
 
-    -> {"curves": per-update lists (step, phase, side, leader_reward, follower_reward,
-    secure_throughput, eavesdropped, episode_return), "phases": one dict per phase (side,
-    start/end step, evaluation after it, seconds), "initial_eval": the evaluation of the
-    untrained pair, "equilibrium": the best-response gains (None unless cfg.diagnostic),
-    "leader_params", "follower_params": final networks ({"actor", "critic"} pytrees, not JSON),
-    "config"}. Evaluations (``make_evaluate``) are per-slot means over fixed rollouts.
-    """
-    key = jax.random.PRNGKey(0) if key is None else key
-    game = make_game(cfg)
-    key, k_l, k_f, k_eval = jax.random.split(key, 4)
-    leader = init_side(k_l, game.leader_pcfg, game.leader_view, game.leader_params)
-    follower = init_side(
-        k_f, game.follower_pcfg, game.follower_view, game.follower_env_params(leader["actor"])
-    )
 
-    curves = {
-        k: []
-        for k in (
-            "step",
-            "phase",
-            "side",
-            "leader_reward",
-            "follower_reward",
-            "secure_throughput",
-            "eavesdropped",
-            "episode_return",
+def split_seeds(tree, seeds: int) -> list:
+    """A pytree with a leading seed axis -> one pytree per seed (host-side slicing only)."""
+    return [jax.tree.map(lambda x, s=s: x[s], tree) for s in range(seeds)]
+
+
+def _split_keys(keys: jax.Array, num: int) -> list[jax.Array]:
+    """[S, 2] keys -> ``num`` arrays [S, 2]: per seed what ``jax.random.split(key, num)`` gives."""
+    split = jax.vmap(lambda k: jax.random.split(k, num))(keys)  # [S, num, 2]
+    return [split[:, i] for i in range(num)]
+
+
+def _check_keys(keys) -> int:
+    """The batch size S of ``keys`` ([S, 2] raw keys or [S] typed keys)."""
+    typed = jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)
+    ok = (keys.ndim == 1) if typed else (keys.ndim == 2 and keys.shape[-1] == 2)
+    if not ok or keys.shape[0] < 1:
+        raise ValueError(
+            f"train_stackelberg_batch: keys must be [S, 2] PRNG keys with S >= 1 (one per seed, "
+            f"e.g. seed_keys(S)), got shape {tuple(keys.shape)}"
         )
-    }
-    phases: list[dict] = []
+    return int(keys.shape[0])
+
+
+def train_stackelberg(cfg: StackelbergConfig, key: jax.Array | None = None) -> dict:
+    """One seed: ``train_stackelberg_batch(cfg, key[None])[0]`` (see there for the result)."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    return train_stackelberg_batch(cfg, key[None])[0]
+
+
+def train_stackelberg_batch(cfg: StackelbergConfig, keys: jax.Array) -> list[dict]:
+    """Alternate ``cfg.phases`` leader and follower phases (leader first), then the diagnostic,
+    for S seeds at once: ``keys`` [S, 2] (``seed_keys(S)`` for PRNGKey(0..S-1)).
+
+    Seed s starts exactly as a single run with ``keys[s]`` would on its own (the same key
+    splits, so the same initial networks, evaluation rollouts and phase keys); the batch only
+    moves the seed loop inside the compiled programs.
+
+    -> S dicts, one per seed, each {"curves": per-update lists (step, phase, side,
+    leader_reward, follower_reward, secure_throughput, eavesdropped, episode_return), "phases":
+    one dict per phase (side, start/end step, evaluation after it, seconds), "initial_eval": the
+    evaluation of the untrained pair, "equilibrium": the best-response gains (None unless
+    cfg.diagnostic), "leader_params", "follower_params": final networks ({"actor", "critic"}
+    pytrees, not JSON), "config"}. Evaluations (``make_evaluate``) are per-slot means over fixed
+    rollouts. A phase's "seconds" is the wall time of that phase for the whole batch (the same
+    in every seed's dict).
+    """
+    seeds = _check_keys(keys)
+    game = make_game(cfg)
+    keys, k_l, k_f, k_eval = _split_keys(keys, 4)
+    leader = jax.vmap(
+        lambda k: init_side(k, game.leader_pcfg, game.leader_view, game.leader_params)
+    )(k_l)
+    follower = jax.vmap(
+        lambda k: init_side(k, game.follower_pcfg, game.follower_view, game.follower_params)
+    )(k_f)
+
+    shared = {"step": [], "phase": [], "side": []}
+    values = {k: np.zeros((seeds, 0)) for k in CURVE_FIELDS}  # [S, updates so far]
+    phases: list[dict] = []  # per phase: side, steps, seconds, "eval": dict of [S] means
     step = 0
 
     def run_phase(side, k, leader, follower):
         if side == "leader":
-            return game.train_leader(k, game.leader_env_params(follower["actor"]), leader)
-        return game.train_follower(k, game.follower_env_params(leader["actor"]), follower)
+            return game.train_leader(k, game.leader_params, follower["actor"], leader)
+        return game.train_follower(k, game.follower_params, leader["actor"], follower)
 
     def evaluate(leader, follower):
+        """-> dict of [S, eval_envs] per-env means."""
         return jax.tree.map(
             np.asarray,
             game.evaluate(leader["actor"], follower["actor"], game.leader_params, k_eval),
         )
 
-    initial = summarise(evaluate(leader, follower))
+    def means(per_env):
+        return {k: v.mean(axis=-1) for k, v in per_env.items()}  # [S]
+
+    initial = means(evaluate(leader, follower))
     for index in range(2 * cfg.phases):
         side = "leader" if index % 2 == 0 else "follower"
-        key, k = jax.random.split(key)
+        keys, k = _split_keys(keys, 2)
         t0 = time.perf_counter()
         out = run_phase(side, k, leader, follower)
         new = jax.block_until_ready(out["train_state"].params)
@@ -330,18 +420,16 @@ def train_stackelberg(cfg: StackelbergConfig, key: jax.Array | None = None) -> d
             leader = new
         else:
             follower = new
-        m = jax.tree.map(np.asarray, out["metrics"])
+        m = jax.tree.map(np.asarray, out["metrics"])  # [S, num_updates]
+        timesteps = m["timesteps"][0]  # the same in every seed
         start = step
-        step += int(m["timesteps"][-1])
-        curves["step"] += (start + m["timesteps"]).tolist()
-        curves["phase"] += [index] * len(m["timesteps"])
-        curves["side"] += [side] * len(m["timesteps"])
-        curves["leader_reward"] += m["leader_reward"].tolist()
-        curves["follower_reward"] += m["ea_reward"].tolist()
-        curves["secure_throughput"] += m["secure_throughput"].tolist()
-        curves["eavesdropped"] += m["eavesdropped"].tolist()
-        curves["episode_return"] += m["episode_return"].tolist()
-        ev = summarise(evaluate(leader, follower))
+        step += int(timesteps[-1])
+        shared["step"] += (start + timesteps).tolist()
+        shared["phase"] += [index] * len(timesteps)
+        shared["side"] += [side] * len(timesteps)
+        m["follower_reward"] = m["ea_reward"]
+        values = {k: np.concatenate([values[k], m[k]], axis=1) for k in CURVE_FIELDS}
+        ev = means(evaluate(leader, follower))
         phases.append(
             {
                 "index": index,
@@ -353,52 +441,71 @@ def train_stackelberg(cfg: StackelbergConfig, key: jax.Array | None = None) -> d
             }
         )
         if cfg.log:
+            of = f" (mean of {seeds} seeds)" if seeds > 1 else ""
             print(
                 f"[stackelberg] phase {index + 1}/{2 * cfg.phases} ({side:8s}) steps {step:8d}  "
-                f"leader {ev['leader_reward']:8.3f}  follower {ev['follower_reward']:7.3f}  "
-                f"secure {ev['secure_throughput']:7.3f}  {seconds:5.1f}s",
+                f"leader {ev['leader_reward'].mean():8.3f}  "
+                f"follower {ev['follower_reward'].mean():7.3f}  "
+                f"secure {ev['secure_throughput'].mean():7.3f}  {seconds:5.1f}s{of}",
                 flush=True,
             )
 
-    equilibrium = None
+    equilibrium = [None] * seeds
     if cfg.diagnostic:
-        equilibrium = best_response_gains(game, leader, follower, evaluate, run_phase, key)
+        equilibrium = best_response_gains(game, leader, follower, evaluate, run_phase, keys)
         if cfg.log:
-            lg, fg = equilibrium["leader"], equilibrium["follower"]
+            lg = np.mean([e["leader"]["gain"] for e in equilibrium])
+            lr = np.mean([e["leader"]["relative_gain"] for e in equilibrium])
+            fg = np.mean([e["follower"]["gain"] for e in equilibrium])
+            fr = np.mean([e["follower"]["relative_gain"] for e in equilibrium])
             print(
-                f"[stackelberg] one more best response: leader {lg['gain']:+.3f} ({100 * lg['relative_gain']:+.1f}%)"
-                f"  follower {fg['gain']:+.3f} ({100 * fg['relative_gain']:+.1f}%)",
+                f"[stackelberg] one more best response: leader {lg:+.3f} ({100 * lr:+.1f}%)"
+                f"  follower {fg:+.3f} ({100 * fr:+.1f}%)",
                 flush=True,
             )
-    return {
-        "curves": curves,
-        "phases": phases,
-        "initial_eval": initial,
-        "equilibrium": equilibrium,
-        "leader_params": leader,
-        "follower_params": follower,
-        "config": cfg,
-    }
+
+    def row(tree, s):
+        return {k: float(v[s]) for k, v in tree.items()}
+
+    leaders, followers = split_seeds(leader, seeds), split_seeds(follower, seeds)
+    return [
+        {
+            "curves": {
+                **{k: list(v) for k, v in shared.items()},
+                **{k: values[k][s].tolist() for k in CURVE_FIELDS},
+            },
+            "phases": [{**p, "eval": row(p["eval"], s)} for p in phases],
+            "initial_eval": row(initial, s),
+            "equilibrium": equilibrium[s],
+            "leader_params": leaders[s],
+            "follower_params": followers[s],
+            "config": cfg,
+        }
+        for s in range(seeds)
+    ]
 
 
-def best_response_gains(game: Game, leader, follower, evaluate, run_phase, key) -> dict:
+def best_response_gains(game: Game, leader, follower, evaluate, run_phase, keys) -> list[dict]:
     """One extra phase of each side against the fixed final opponent, evaluated on the fixed
-    rollouts. -> {"leader": paired_gain of r_c, "follower": paired_gain of (19),
-    "leader_under_new_follower": paired_gain of r_c when the follower best-responds}."""
-    k_l, k_f = jax.random.split(jax.random.fold_in(key, 7))
+    rollouts, for the batch: ``leader`` / ``follower`` nets with a leading seed axis S, ``keys``
+    [S, 2], ``evaluate`` / ``run_phase`` the batched ones of ``train_stackelberg_batch``.
+    -> per seed {"leader": paired_gain of r_c, "follower": paired_gain of (19),
+    "leader_under_new_follower": paired_gain of r_c when the follower best-responds,
+    "follower_under_new_leader": likewise}."""
+    k_l, k_f = _split_keys(jax.vmap(lambda k: jax.random.fold_in(k, 7))(keys), 2)
     base = evaluate(leader, follower)
     leader_br = run_phase("leader", k_l, leader, follower)["train_state"].params
     follower_br = run_phase("follower", k_f, leader, follower)["train_state"].params
     after_l = evaluate(leader_br, follower)
     after_f = evaluate(leader, follower_br)
-    return {
-        "leader": paired_gain(base["leader_reward"], after_l["leader_reward"]),
-        "follower": paired_gain(base["follower_reward"], after_f["follower_reward"]),
-        "leader_under_new_follower": paired_gain(base["leader_reward"], after_f["leader_reward"]),
-        "follower_under_new_leader": paired_gain(
-            base["follower_reward"], after_l["follower_reward"]
-        ),
+    pairs = {
+        "leader": (base["leader_reward"], after_l["leader_reward"]),
+        "follower": (base["follower_reward"], after_f["follower_reward"]),
+        "leader_under_new_follower": (base["leader_reward"], after_f["leader_reward"]),
+        "follower_under_new_leader": (base["follower_reward"], after_l["follower_reward"]),
     }
+    seeds = base["leader_reward"].shape[0]
+    return [{k: paired_gain(b[s], a[s]) for k, (b, a) in pairs.items()} for s in range(seeds)]
 
 
 def with_scheme(cfg: StackelbergConfig, scheme: str) -> StackelbergConfig:
@@ -412,10 +519,14 @@ __all__ = [
     "Game",
     "PolicyAct",
     "StackelbergConfig",
+    "batch_over_seeds",
     "best_response_gains",
     "make_game",
     "paired_gain",
     "policy_act",
+    "seed_keys",
+    "split_seeds",
     "train_stackelberg",
+    "train_stackelberg_batch",
     "with_scheme",
 ]
