@@ -222,3 +222,29 @@ def test_convergence_metric_has_no_edge_bias():
     assert metrics.summary(rising)["interactions_to_95pct"] == 500  # defined even if still rising
     assert np.isnan(metrics.interactions_to_reach(rising, 10.0))
     assert metrics.interactions_to_reach(plateau, 2.0) == 400
+
+
+def test_a_stopped_experiment_resumes_its_batch_in_flight(batch, tmp_path, capsys):
+    """``jaxdt reproduce``'s batches checkpoint every round under the experiment's cache: a run
+    stopped after round 2 of 3 and started again continues from round 3, to the same result."""
+    from jaxdt.experiments import common
+
+    cfg = slam.SlamConfig(method="dt-rppo", **{**TINY, "rounds": 3, "log": True})
+    methods = ("dt-ppo", "dt-rppo")
+    what = (repr(cfg), 2, methods, repr(None), repr(None))
+    ckpt = tmp_path / f"slam-{common.cache_key(what)}"
+
+    class Stop(Exception):
+        pass
+
+    def stop(r, row):
+        if r == 1:
+            raise Stop
+
+    with pytest.raises(Stop):
+        slam.run(cfg, 2, methods, checkpoint_dir=ckpt, callback=stop)
+    capsys.readouterr()
+    again = common.slam_batch(cfg, 2, methods, cache_dir=tmp_path)
+    assert "resumed after round 2/3" in capsys.readouterr().out
+    for k in batch[0].history:
+        np.testing.assert_allclose(again.history[k], batch[0].history[k], rtol=1e-6, err_msg=k)
