@@ -216,9 +216,9 @@ def _programs(
         area = float(real_env.cfg.area_size)
         fit = twin_fit.make_fit(area, cfg.grid_size, cfg.gp_steps, cfg.motion_capacity)
         train = ppo.make_train(pcfg, twin_env, example_twin_params, mesh=ppo_mesh)
-        single_train = None
-        if ppo_mesh is not None:  # one run: its envs shard over the mesh instead
-            single_train = jax.jit(train)
+        # one run trains unbatched (its envs shard over the mesh, if any): the same program
+        # with or without a mesh, so one run on 1 or N devices agrees to float summation order
+        single_train = jax.jit(train)
         _CACHE[key] = {
             "sample": jax.jit(jax.vmap(sample)),
             "fit_cold": jax.jit(jax.vmap(lambda b, c, p: fit(b, c, p, None))),
@@ -355,9 +355,11 @@ def run_batch(
         t2 = time.perf_counter()
         # 3. inter-DT learning: (R)PPO in the twin, warm-started from the deployed policy
         twin_params = base_twin_params.replace(twin=twin)
-        if prog["single_train"] is not None:
+        if size == 1:
             inputs = jax.tree.map(lambda a: a[0], (k_train, twin_params, state.policy))
-            res = prog["single_train"](*parallel.put_replicated(inputs, ppo_mesh))
+            if ppo_mesh is not None:
+                inputs = parallel.put_replicated(inputs, ppo_mesh)
+            res = prog["single_train"](*inputs)
             res = jax.tree.map(
                 lambda a: jnp.asarray(a)[None],
                 parallel.to_host({"metrics": res["metrics"], "policy": res["train_state"].params}),
