@@ -33,10 +33,10 @@ OUT = ROOT / "benchmarks" / "results"
 # a table: one row per line reads better than one item per line
 SIZES = {
     # the --quick size of the experiments (jaxdt/experiments/convergence.py)
-    "quick": dict(rounds=3, deploy_slots=30, twin_timesteps=3200, gp_steps=10, grid_size=16,
+    "quick": dict(rounds=4, deploy_slots=30, twin_timesteps=3200, gp_steps=10, grid_size=16,
                   ppo={"num_envs": 32, "num_steps": 50, "num_minibatches": 4}, log=False),
     # SlamConfig's defaults (the paper scenario, 60k twin steps per round)
-    "default": dict(rounds=2, log=False),
+    "default": dict(rounds=3, log=False),
 }  # fmt: skip
 
 

@@ -248,3 +248,20 @@ def test_a_stopped_experiment_resumes_its_batch_in_flight(batch, tmp_path, capsy
     assert "resumed after round 2/3" in capsys.readouterr().out
     for k in batch[0].history:
         np.testing.assert_allclose(again.history[k], batch[0].history[k], rtol=1e-6, err_msg=k)
+
+
+def test_the_run_axis_shards_over_a_mesh(batch):
+    """The same batch with its run axis sharded over the test session's 2 host devices: the
+    same first round (sampler, fits and PPO all run sharded)."""
+    from jaxdt import parallel
+
+    mesh = parallel.make_mesh()
+    assert mesh.size == 2
+    cfg = slam.SlamConfig(method="dt-rppo", **{**TINY, "rounds": 1})
+    res = slam.run(cfg, num_seeds=2, methods=("dt-ppo", "dt-rppo"), mesh=mesh)
+    for k in ("secure_throughput", "samples", "channel_error_db", "twin_return", "twin_bonus"):
+        np.testing.assert_allclose(
+            res.history[k][:, 0], batch[0].history[k][:, 0], rtol=1e-4, atol=1e-5, err_msg=k
+        )
+    with pytest.raises(ValueError, match="multiple of the number of devices"):
+        slam.run(cfg, num_seeds=3, mesh=mesh)
