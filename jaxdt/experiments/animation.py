@@ -1,6 +1,6 @@
 """An animated GIF of one deployment: where the UAVs and the EA-UAV fly, who jams, who relays.
 
-    traces = common.deploy_traces(env, params, act, actor_params, key, slots)
+    traces = rollout.deploy_traces(env, params, act, actor_params, key, slots)
     animation.deployment_gif(traces, "runs/demo/deployment.gif", area_size=2000.0)
 
 A still figure can show the trajectories but not *when* a UAV jams or how the relay tree changes
