@@ -223,6 +223,8 @@ def _programs(
             "sample": jax.jit(jax.vmap(sample)),
             "fit_cold": jax.jit(jax.vmap(lambda b, c, p: fit(b, c, p, None))),
             "fit_warm": jax.jit(jax.vmap(fit)),
+            "fit_one_cold": jax.jit(lambda b, c, p: fit(b, c, p, None)),
+            "fit_one_warm": jax.jit(fit),
             "error": jax.jit(jax.vmap(twin_fit.channel_error_db)),
             "train": jax.jit(jax.vmap(train)),
             "single_train": single_train,
@@ -253,6 +255,7 @@ def run_batch(
     resume: bool = False,
     progress: bool = False,
     callback: Callable[[int, dict], None] | None = None,
+    fit_batching: str | None = None,
 ) -> SlamResult:
     """Algorithm 1 for ``len(methods) x num_seeds`` runs at once (method-major, then seed
     ``cfg.seed + s``). The runs of one seed share their world, keys and initial policy, so a
@@ -270,7 +273,13 @@ def run_batch(
     checkpoint_dir: after every round the whole state is saved there atomically (process 0);
       ``resume=True`` continues from the newest complete round exactly.
     callback(round, row): after every round, row = that round's per-run history entries [S].
+    fit_batching: how the GP fits of the runs execute: "vmap" (one batched program) or "runs"
+      (the one-run program per run, back to back); default "runs" on CPU, "vmap" elsewhere.
     """
+    if fit_batching is None:
+        fit_batching = "runs" if jax.default_backend() == "cpu" else "vmap"
+    if fit_batching not in ("vmap", "runs"):
+        raise ValueError(f"fit_batching={fit_batching!r} must be 'vmap' or 'runs'")
     t_start = time.perf_counter()
     members = _members(cfg, num_seeds, methods, variants)
     size = len(members)
@@ -345,11 +354,18 @@ def run_batch(
         t1 = time.perf_counter()
         # 2. intra-DT update: refit the GPRs, the demand posterior
         with jax.enable_x64(True):
-            if warm is None:
-                out = prog["fit_cold"](*place.put((buf, counts, prior)))
+            args = (buf, counts, prior) if warm is None else (buf, counts, prior, warm)
+            if fit_batching == "vmap":
+                out = prog["fit_cold" if warm is None else "fit_warm"](*place.put(args))
+                twin, warm, samples = place.get(_block(out))
             else:
-                out = prog["fit_warm"](*place.put((buf, counts, prior, warm)))
-            twin, warm, samples = place.get(_block(out))
+                # "runs": the single-run program once per run, dispatched back to back. On XLA's
+                # CPU backend the L-BFGS while loops run many times slower batched (vmap) or
+                # inside a scan (lax.map) than as a program of their own (docs/PERFORMANCE.md,
+                # "Batched seeds"), so the fit is the one phase that is not one batched program.
+                one = prog["fit_one_cold" if warm is None else "fit_one_warm"]
+                outs = [one(*jax.tree.map(lambda a, i=i: a[i], args)) for i in range(size)]
+                twin, warm, samples = _block(_stack(outs))
             warm = twin_fit.warm_to_host(warm)
         twin = twin.replace(kappa=kappas)
         t2 = time.perf_counter()
