@@ -1,11 +1,13 @@
 """The ``jaxdt`` command line: train, evaluate, reproduce, bench.
 
     jaxdt train [--config FILE.json] [--set key=value ...] [--name NAME] [--out runs]
+                [--preset paper]
     jaxdt train --resume RUN [--set rounds=N]          # continue a run from its last round
     jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
     jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...]
-    jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs] [--cached-only]
+    jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs] [--cached-only] [--preset paper]
+    jaxdt report [--check]                             # results tables from docs/results/*.json
     jaxdt bench NAME [--quick]
 
 ``--set`` keys are SlamConfig fields (``rounds=4``, ``method=dt-ppo``, ``kappa=1.0``), scenario
@@ -30,6 +32,7 @@ from typing import Any
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+PRESETS = ("default", "paper")  # slam.PRESETS, spelled here so that parsing imports no JAX
 BENCHMARKS = (
     "env_throughput",
     "best_response",
@@ -205,6 +208,11 @@ def cmd_train(args) -> int:
                 f"{str(run / 'config.json')!r} must hold a JSON object of SlamConfig fields"
             )
         cfg = slam_config(apply_overrides(saved, args.set or []))
+        if args.preset not in (None, cfg.preset):
+            raise UsageError(
+                f"--resume {args.resume}: it runs preset {cfg.preset!r}; "
+                "--preset cannot change on resume"
+            )
         changed = changed_fields(slam_config(saved), cfg, may_change=("rounds", "log"))
         if changed:
             raise UsageError(
@@ -214,7 +222,10 @@ def cmd_train(args) -> int:
         if args.seeds not in (None, num_seeds):
             raise UsageError(f"--resume {args.resume}: it runs {num_seeds} seed(s); --seeds cannot change on resume")
     else:
-        cfg = slam_config(apply_overrides(load_config(args.config), args.set or []))
+        raw = load_config(args.config)
+        if args.preset is not None:  # --set preset=... still wins, as every --set does
+            raw = {**raw, "preset": args.preset}
+        cfg = slam_config(apply_overrides(raw, args.set or []))
         num_seeds = 1 if args.seeds is None else args.seeds
     if not isinstance(num_seeds, int) or num_seeds < 1:
         raise UsageError(f"--seeds {num_seeds}: must be an integer >= 1")
@@ -376,12 +387,27 @@ def cmd_reproduce(args) -> int:
         raise UsageError(
             f"--cached-only works for {list(experiments.CACHED)} only (they cache each run)"
         )
+    if args.preset != "default" and any(n not in experiments.PRESETS for n in names):
+        raise UsageError(
+            f"--preset {args.preset} works for {list(experiments.PRESETS)} only "
+            "(the other experiments run the default learner)"
+        )
     for n in names:
         folder = experiments.run(
-            n, out=args.out, quick=args.quick, seeds=args.seeds, cached_only=args.cached_only
-        )
+            n, out=args.out, quick=args.quick, seeds=args.seeds, cached_only=args.cached_only,
+            preset=args.preset,
+        )  # fmt: skip
         print(f"[{n}] wrote {folder}", flush=True)
     return 0
+
+
+def cmd_report(args) -> int:
+    from jaxdt.experiments import report
+
+    try:
+        return report.main(check_only=args.check, root=report.ROOT)
+    except ValueError as e:  # a document without its markers
+        raise UsageError(str(e)) from e
 
 
 def cmd_bench(args) -> int:
@@ -506,12 +532,17 @@ _BENCH_EPILOG = "\n".join(
     ]
 )
 
+_REPORT_EPILOG = """examples:
+  jaxdt report            # after copying a run's summary JSON to docs/results/
+  jaxdt report --check    # what CI runs: exit 1 when a committed table disagrees with its JSON
+"""
+
 _EVALUATE_EPILOG = """examples:
   jaxdt evaluate runs/train-dt-rppo
   jaxdt evaluate runs/train-dt-ppo-2 --slots 1000
 """
 
-_MAIN_EPILOG = """commands: train, evaluate, sweep, reproduce, bench (jaxdt COMMAND --help for each)
+_MAIN_EPILOG = """commands: train, evaluate, sweep, reproduce, report, bench (jaxdt COMMAND --help)
 
 examples:
   jaxdt train --set rounds=4
@@ -560,6 +591,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--name", help="run folder name (default train-<method>)")
     t.add_argument("--out", default="runs", help="parent folder of run folders")
+    t.add_argument(
+        "--preset",
+        choices=PRESETS,
+        default=None,
+        help="learner settings: default (this project's) or paper (Table I's); default: default",
+    )
     t.add_argument("--resume", metavar="RUN", help="continue RUN (a run folder) after its last finished round")
     t.add_argument("--seeds", type=int, default=None, metavar="S",
                    help="run seeds seed..seed+S-1 as one batched program (per-seed metrics, mean ± 95%% CI)")
@@ -624,7 +661,25 @@ def build_parser() -> argparse.ArgumentParser:
         help="num-gus: assemble the figure from the DT-SLAM runs already cached under OUT/.cache "
         "(trains none; the Ideal PPO sweeps, minutes, run if not cached)",
     )
+    r.add_argument(
+        "--preset",
+        choices=PRESETS,
+        default="default",
+        help="learner settings of the DT methods and Ideal PPO: default or paper (Table I's); "
+        "convergence only, written to OUT/convergence-paper[-quick]",
+    )
     r.set_defaults(fn=cmd_reproduce)
+    p = sub.add_parser(
+        "report",
+        help="write the results tables of README.md and docs/RESULTS.md from docs/results/*.json",
+        epilog=_REPORT_EPILOG,
+    )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing; list every table that disagrees with its JSON (exit 1 if any)",
+    )
+    p.set_defaults(fn=cmd_report)
     b = sub.add_parser("bench", help="run a benchmark script", epilog=_BENCH_EPILOG)
     b.add_argument("name", metavar="NAME", help="a benchmark (listed below)")
     b.add_argument("--quick", action="store_true", help="CI-sized run")

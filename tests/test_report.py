@@ -133,3 +133,19 @@ def test_stamp():
     assert out["seeds"] == 16 and out["wall_s"] == 12.5 and out["methods"] == {}
     assert out["commit"] != "stale" and "versions" in out
     json.dumps(out)
+
+
+def test_committed_tables_agree_with_their_json():
+    """README.md and docs/RESULTS.md as committed: every table is what docs/results/*.json
+    renders (a hand-edited number, or a JSON copied in without ``jaxdt report``, fails here)."""
+    assert report.check() == []
+
+
+def test_cli_report_subcommand(docs, monkeypatch):
+    from jaxdt import cli
+
+    readme, _, _ = docs
+    monkeypatch.setattr(report, "ROOT", readme.parent)
+    assert cli.main(["report", "--check"]) == 1
+    assert cli.main(["report"]) == 0
+    assert cli.main(["report", "--check"]) == 0

@@ -25,12 +25,30 @@ def names() -> list[str]:
 CACHED = ("num-gus",)
 
 
+# experiments that take ``preset`` (SlamConfig.preset: "default" or "paper", Table I's learner)
+PRESETS = ("convergence",)
+
+
 def run(
-    name: str, out: str | pathlib.Path = "runs", quick: bool = False, seeds: int | None = None, cached_only: bool = False
+    name: str,
+    out: str | pathlib.Path = "runs",
+    quick: bool = False,
+    seeds: int | None = None,
+    cached_only: bool = False,
+    preset: str = "default",
 ) -> pathlib.Path:
     module = importlib.import_module(f"jaxdt.experiments.{_MODULES[name]}")
+    if preset != "default":
+        if name not in PRESETS:
+            raise ValueError(
+                f"--preset {preset}: {name!r} runs the default learner only; "
+                f"{list(PRESETS)} take a preset"
+            )
+        return module.run(name, out=out, quick=quick, seeds=seeds, preset=preset)
     if cached_only:
         if name not in CACHED:
-            raise ValueError(f"--cached-only: {name!r} keeps no per-run cache; only {list(CACHED)} do")
+            raise ValueError(
+                f"--cached-only: {name!r} keeps no per-run cache; only {list(CACHED)} do"
+            )
         return module.run(name, out=out, quick=quick, seeds=seeds, cached_only=True)
     return module.run(name, out=out, quick=quick, seeds=seeds)

@@ -1,107 +1,471 @@
-"""Fig. "DT improves the learning performance" (a): real secure throughput vs real interactions.
+"""Fig. "DT improves the learning performance" (a), and the paper's claims about it, decided.
 
-Ideal PPO, DT-PPO and DT-RPPO, each over seeds; curves interpolated onto a common interaction
-grid, mean and 95% CI; interactions each method needs to reach 95% of its final value.
+Four methods train on every seed s (seed s = world ``world_seed = s``, keys and initial policy):
+
+- ``dt-ppo``, ``dt-rppo``: DT-SLAM, both in ONE batched program (methods x seeds), so a seed's
+  two runs share their world, keys, initial policy and first deployment (paired);
+- ``ideal-ppo``: PPO in the real env with ideal observations at the DT methods' real-interaction
+  budget (``ideal_budget="interactions"``), the paper's x-axis;
+- ``ideal-ppo-equal-compute``: the DT methods' own learner, env steps and gradient updates
+  (``ideal_budget="compute"``: rounds x twin_timesteps real env steps), the fair "upper bound".
+
+Ideal PPO's seeds are one vmapped program per budget. Every final number is a held-out
+evaluation (``jaxdt.evaluation``): each policy in the real env of its seed's world for E episodes
+from ``heldout_key(seed)``, greedy and sampled, the same episodes for every method at a seed (the
+Ideal PPO policies see the ideal observation of the same world, the DT policies the partial one).
+The learning curves stay training deployments and are labelled so. Claims are paired
+differences over seeds (``stats.paired``), each with the seeds its effect would need.
+
+A stopped run resumes: the DT batch checkpoints every round under ``OUT/.cache/<tag>`` (through
+``common.slam_batch``) and each Ideal PPO batch, once trained and evaluated, is cached there as
+JSON (``common.cached``).
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 import pathlib
+import time
 
+import jax.numpy as jnp
 import numpy as np
 
-from jaxdt import slam
+import jaxdt
+from jaxdt import evaluation, provenance, runs, slam, stats
 from jaxdt.experiments import common, metrics, plots
+from jaxdt.slam.algorithm import _stack, scenario_configs
 
-LONG = 100  # the long Ideal PPO run: this many times the DT methods' real-interaction budget
-
-
-def base_config(quick: bool) -> slam.SlamConfig:
-    if quick:
-        return slam.SlamConfig(rounds=2, deploy_slots=30, twin_timesteps=3200, gp_steps=10, grid_size=16,
-                               ppo={"num_envs": 32, "num_steps": 50, "num_minibatches": 4}, log=False)  # fmt: skip
-    return slam.SlamConfig(rounds=10, deploy_slots=100, twin_timesteps=100_000)
-
-
-def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
-    seeds = seeds or (1 if quick else 5)
-    folder = common.experiment_dir(out, name, quick)
-    base = base_config(quick)
-    cache = pathlib.Path(out) / ".cache" / (name + ("-quick" if quick else ""))
-    # DT-PPO and DT-RPPO, every seed, in one batched program (paired: a seed's runs share their
-    # world, keys and initial policy); Ideal PPO's seeds in another
-    dt = common.slam_batch(base, seeds, slam.DT_METHODS, cache_dir=cache)
-    results = {m: [r.history for r in dt.of(m)] for m in slam.DT_METHODS}
-    ideal = common.slam_batch(dataclasses.replace(base, method="ideal-ppo"), seeds)
-    results["ideal-ppo"] = [r.history for r in ideal.runs()]
-    # Ideal PPO at equal real interactions learns little; how many does it need? Train it longer
-    # (LONG x the budget) and find where it reaches the DT methods' final throughput.
-    factor = 2 if quick else LONG
-    long_cfg = dataclasses.replace(base, method="ideal-ppo", ideal_steps=factor * base.rounds * base.deploy_slots)
-    longs = [r.history for r in common.slam_batch(long_cfg, seeds).runs()]
-    return report(folder, base, results, longs, factor)
+LONG = 100  # sweeps.py: its long Ideal PPO run, this many times the DT methods' real budget
+SIZES = ("quick", "medium", "full")
+# held-out evaluation per size: (episodes, slots per episode; None = the env's T)
+EVAL = {"quick": (4, 20), "medium": (64, None), "full": (64, None)}
+MIN_SEEDS = 16  # the issue's floor for headline claims: seeds_needed never reports fewer
+METHODS = ("dt-ppo", "dt-rppo", "ideal-ppo", "ideal-ppo-equal-compute")
+COLORS = {**plots.COLORS, "ideal-ppo-equal-compute": "tab:olive"}
 
 
-def report(folder, base: slam.SlamConfig, results: dict, longs: list, factor: int):
-    """Curves, summary, CSV and figure from the per-seed histories (re-runnable on saved runs)."""
-    budget = base.rounds * base.deploy_slots * 3
-    grid = np.linspace(0, max(max(h["interactions"][-1] for h in hs) for hs in results.values()), 50)
-    summary = {}
+def base_config(
+    quick: bool = False, preset: str = "default", size: str | None = None
+) -> slam.SlamConfig:
+    """The DT-SLAM run of each size. full: 10 rounds x 100 slots, 100k twin steps per round;
+    medium: 5 rounds x 100 slots, 30k twin steps per round (what 16 seeds afford on 2 cores); quick:
+    CI-sized, one round (a smaller learner too). ``size`` wins over ``quick``."""
+    size = size or ("quick" if quick else "full")
+    if size not in SIZES:
+        raise ValueError(f"size={size!r}: one of {list(SIZES)}")
+    if size == "quick":
+        return slam.SlamConfig(
+            rounds=1,
+            deploy_slots=20,
+            twin_timesteps=1600,
+            gp_steps=5,
+            grid_size=8,
+            ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 2, "hidden_sizes": [32, 32]},
+            preset=preset,
+            log=False,
+        )
+    if size == "medium":
+        return slam.SlamConfig(rounds=5, deploy_slots=100, twin_timesteps=30_000, preset=preset)
+    return slam.SlamConfig(rounds=10, deploy_slots=100, twin_timesteps=100_000, preset=preset)
+
+
+def tag(name: str, preset: str, size: str) -> str:
+    """The run's folder and cache name: convergence[-paper][-quick|-medium]."""
+    return name + ("-paper" if preset == "paper" else "") + ("" if size == "full" else f"-{size}")
+
+
+def worlds(seeds) -> list[dict]:
+    """Seed s's scenario overrides: its own world (GU layout, shadowing, traffic)."""
+    return [{"world_seed": int(s)} for s in seeds]
+
+
+def evaluate(cfg: slam.SlamConfig, pcfg, observation: str, actor, seeds, size: str) -> dict:
+    """Held-out evaluation of runs with per-run ``seeds`` [S] (repeats allowed: a seed's methods).
+
+    actor: actor parameters with a leading run axis [S, ...]; observation: "partial" (DT methods)
+    or "ideal" (Ideal PPO). Run i meets the world of ``seeds[i]`` and the E episodes of
+    ``heldout_key(seeds[i])``. -> ``evaluation.evaluate_batch``'s dict (per-run values [S])."""
+    episodes, length = EVAL[size]
+    env, _ = jaxdt.make("SecureUAV-v0", **{**cfg.scenario, "observation": observation})
+    scen = scenario_configs(env, cfg, worlds(seeds), len(seeds), {"observation": observation})
+    params = _stack([env.make_params(c) for c in scen])
+    keys = jnp.stack([evaluation.heldout_key(int(s)) for s in seeds])
+    acts = evaluation.acts_for(env, env.default_params, pcfg)
+    return evaluation.evaluate_batch(
+        env, params, acts, actor, keys, episodes=episodes, episode_length=length, params_axis=0
+    )
+
+
+def _values(ev: dict) -> dict:
+    """Per-run secure throughput of an evaluation: {"greedy": [S], "sampled": [S]} as lists."""
+    return {
+        m: np.asarray(ev[m]["secure_throughput"]["values"], float).tolist()
+        for m in evaluation.MODES
+    }
+
+
+def ideal_config(cfg: slam.SlamConfig, budget: str) -> slam.SlamConfig:
+    """Ideal PPO's run at ``budget``. "compute" trains exactly the DT learner's env steps and
+    updates: rounds x the whole updates of one round's twin training (rounding the total once
+    instead would give a round's remainders to Ideal PPO as extra updates)."""
+    icfg = dataclasses.replace(cfg, method="ideal-ppo", ideal_budget=budget)
+    if budget == "compute":
+        icfg = dataclasses.replace(
+            icfg, ideal_steps=cfg.rounds * cfg.twin_learner().total_timesteps
+        )
+    return icfg
+
+
+def _ideal(cfg: slam.SlamConfig, seeds: int, budget: str, size: str, cache) -> dict:
+    """Ideal PPO at ``budget`` for every seed (one vmapped program), trained and evaluated,
+    cached as JSON: -> {"history": {"interactions" [U], "secure_throughput" [S][U]},
+    "eval": {mode: [S]}, "summary": evaluation.summary, "wall_s", "env_steps"}."""
+    icfg = ideal_config(cfg, budget)
+    what = ("convergence-ideal", repr(icfg), seeds, budget, EVAL[size], "worlds=seed")
+
+    def compute():
+        t0 = time.perf_counter()
+        res = slam.run(icfg, seeds, scenarios=worlds(range(cfg.seed, cfg.seed + seeds)))
+        ev = evaluate(icfg, icfg.ideal_learner(), "ideal", res.policy["actor"], res.seeds, size)
+        return {
+            "history": {
+                "interactions": np.asarray(res.history["interactions"]).tolist(),
+                "secure_throughput": np.asarray(res.history["secure_throughput"]).tolist(),
+            },
+            "eval": _values(ev),
+            "summary": evaluation.summary(ev),
+            "wall_s": time.perf_counter() - t0,
+            "env_steps": icfg.ideal_learner().total_timesteps,
+        }
+
+    return common.cached(cache, what, compute)
+
+
+def _mean_ci(values) -> dict:
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"mean": None, "ci95": None, "n": 0}
+    mean, half = stats.mean_ci(v)
+    return {"mean": float(mean), "ci95": float(half), "n": int(v.size)}
+
+
+def _seeds_needed(sd: float, effect: float | None) -> int | None:
+    """Seeds a paired t-test (alpha 0.05, power 0.8) needs for ``effect`` at the observed sd,
+    never fewer than MIN_SEEDS; None when the pilot cannot say (n < 2, no effect)."""
+    if effect is None or not math.isfinite(sd) or not math.isfinite(effect) or effect == 0:
+        return None
+    try:
+        return stats.seeds_needed(sd, effect, minimum=MIN_SEEDS, maximum=100_000)
+    except ValueError:  # more than the maximum
+        return None
+
+
+def _paired(a_vals, b_vals, **kwargs) -> dict:
+    """``stats.paired``; where its min_detectable_effect fails (scipy's noncentral t returns nan
+    at 1 degree of freedom for the large noncentrality that power 0.8 needs with 2 seeds), the
+    claim is kept with ``min_detectable_effect: None`` instead of losing the whole run."""
+    try:
+        return stats.paired(a_vals, b_vals, **kwargs)
+    except ValueError:
+        mde = stats.min_detectable_effect
+        stats.min_detectable_effect = lambda *a, **k: None
+        try:
+            return stats.paired(a_vals, b_vals, **kwargs)
+        finally:
+            stats.min_detectable_effect = mde
+
+
+def claim(
+    a_vals,
+    b_vals,
+    *,
+    text: str,
+    paper: str,
+    a: str,
+    b: str,
+    metric: str,
+    direction: int,
+    paper_fraction: float | None = None,
+) -> dict:
+    """``stats.paired`` on per-seed values a [S], b [S] (seeds where either is not finite are
+    dropped, and ``n`` says how many remain), with the paper's statement and the seeds needed.
+
+    paper_fraction: the paper's effect relative to b (+0.086 for "+8.6%", -0.12 for "12% fewer");
+    seeds_needed then detects that effect at the observed paired sd. Claims the paper states
+    without a size (orderings) use the observed difference instead; ``seeds_needed_basis`` says
+    which."""
+    a_vals, b_vals = np.asarray(a_vals, float), np.asarray(b_vals, float)
+    keep = np.isfinite(a_vals) & np.isfinite(b_vals)
+    a_vals, b_vals = a_vals[keep], b_vals[keep]
+    out = _paired(
+        a_vals, b_vals, claim=text, metric=metric, a_name=a, b_name=b, direction=direction
+    )
+    sd = stats.paired_sd(a_vals, b_vals)
+    if paper_fraction is not None and b_vals.size:
+        effect = stats.relative_effect(paper_fraction, b_vals)
+        basis = f"the paper's effect, {paper_fraction:+.1%} of {b}"
+    else:
+        effect = out["diff_mean"] if a_vals.size else None
+        basis = "the observed difference (the paper gives no size)"
+    return {
+        **out,
+        "paper": paper,
+        "direction": direction,
+        "paired_sd": sd if math.isfinite(sd) else None,
+        "effect_for_seeds_needed": effect,
+        "seeds_needed_basis": basis,
+        "seeds_needed": _seeds_needed(sd, effect),
+    }
+
+
+def claims(methods: dict) -> list[dict]:
+    """The paper's convergence claims, each as a paired difference over seeds (greedy and
+    sampled evaluation where the claim is about throughput)."""
+    ev = {m: methods[m]["per_seed"] for m in methods}
+    out = []
+    for mode in evaluation.MODES:
+        metric = f"secure_throughput ({mode}, held-out)"
+        out.append(
+            claim(
+                ev["dt-rppo"][mode],
+                ev["dt-ppo"][mode],
+                text=f"RPPO +8.6% secure throughput ({mode})",
+                paper="+8.6% (DT-RPPO over DT-PPO)",
+                a="dt-rppo",
+                b="dt-ppo",
+                metric=metric,
+                direction=+1,
+                paper_fraction=0.086,
+            )
+        )
+    tr = {
+        m: methods[m]["training"]["interactions_to_95pct"]["values"] for m in ("dt-rppo", "dt-ppo")
+    }
+    out.append(
+        claim(
+            tr["dt-rppo"],
+            tr["dt-ppo"],
+            text="RPPO converges with 12% fewer real interactions",
+            paper="12% fewer interactions (DT-RPPO vs DT-PPO)",
+            a="dt-rppo",
+            b="dt-ppo",
+            metric="interactions to 95% of final (training deployments)",
+            direction=-1,
+            paper_fraction=-0.12,
+        )
+    )
+    for mode in evaluation.MODES:
+        metric = f"secure_throughput ({mode}, held-out)"
+        out.append(
+            claim(
+                ev["dt-rppo"][mode],
+                ev["ideal-ppo"][mode],
+                text=f"DT-RPPO above Ideal PPO at equal real interactions ({mode})",
+                paper="DT better than Ideal PPO at the same real interactions",
+                a="dt-rppo",
+                b="ideal-ppo",
+                metric=metric,
+                direction=+1,
+            )
+        )
+    for mode in evaluation.MODES:
+        metric = f"secure_throughput ({mode}, held-out)"
+        out.append(
+            claim(
+                ev["ideal-ppo-equal-compute"][mode],
+                ev["dt-rppo"][mode],
+                text=f"Ideal PPO (equal compute) is the upper bound ({mode})",
+                paper="Ideal PPO is the upper bound",
+                a="ideal-ppo-equal-compute",
+                b="dt-rppo",
+                metric=metric,
+                direction=+1,
+            )
+        )
+    return out
+
+
+def _training(histories: list[dict]) -> dict:
+    """The training-deployment summary of a method's runs (``metrics.summary`` per seed)."""
+    s = [metrics.summary(h) for h in histories]
+    return {
+        "label": "training deployments (not held-out)",
+        "final_secure_throughput": {
+            **_mean_ci([x["final_secure_throughput"] for x in s]),
+            "values": [x["final_secure_throughput"] for x in s],
+        },
+        "interactions_to_95pct": {
+            **_mean_ci([x["interactions_to_95pct"] for x in s]),
+            "values": [x["interactions_to_95pct"] for x in s],
+        },
+        "real_interactions": int(histories[0]["interactions"][-1]),
+    }
+
+
+def run(
+    name: str = "convergence",
+    out="runs",
+    quick: bool = False,
+    seeds: int | None = None,
+    preset: str = "default",
+    size: str | None = None,
+) -> pathlib.Path:
+    """Train, evaluate and decide; -> the folder with convergence.json (summary and claims),
+    curves.json (per-seed training histories), convergence.csv and convergence.png."""
+    t_start = time.perf_counter()
+    size = size or ("quick" if quick else "full")
+    seeds = seeds or (2 if size == "quick" else MIN_SEEDS)
+    base = base_config(size=size, preset=preset)
+    name_tag = tag(name, preset, size)
+    folder = runs.new_run_dir(out, name_tag)
+    cache = pathlib.Path(out) / ".cache" / name_tag
+    seed_list = list(range(base.seed, base.seed + seeds))
+    # DT-PPO and DT-RPPO, every seed, in one batched program, checkpointed every round
+    dt = common.slam_batch(
+        base, seeds, slam.DT_METHODS, scenarios=worlds(seed_list), cache_dir=cache
+    )
+    t_eval = time.perf_counter()
+    dt_eval = evaluate(base, base.twin_learner(), "partial", dt.policy["actor"], dt.seeds, size)
+    dt_eval_s = time.perf_counter() - t_eval
+    vals = _values(dt_eval)
+    methods, histories = {}, {}
+    for m in ("dt-ppo", "dt-rppo"):
+        idx = [i for i, x in enumerate(dt.methods) if x == m]
+        histories[m] = [dt[i].history for i in idx]
+        per = {mode: [vals[mode][i] for i in idx] for mode in vals}
+        gap = np.asarray(per["greedy"]) - np.asarray(per["sampled"])
+        summ = {mode: _ci(per[mode]) for mode in per} | {"gap": _ci(gap)}
+        methods[m] = {
+            "eval": summ,
+            "per_seed": {"seeds": [dt.seeds[i] for i in idx], **per},
+            "training": _training(histories[m]),
+            "env_steps": base.rounds * base.twin_learner().total_timesteps,
+        }
+    walls = {"dt-slam": float(sum(np.sum(v) for v in dt.timings.values())), "dt-eval": dt_eval_s}
+    for m, budget in (("ideal-ppo", "interactions"), ("ideal-ppo-equal-compute", "compute")):
+        res = _ideal(base, seeds, budget, size, cache)
+        hist = res["history"]
+        histories[m] = [
+            {"interactions": hist["interactions"], "secure_throughput": y}
+            for y in hist["secure_throughput"]
+        ]
+        methods[m] = {
+            "eval": res["summary"],
+            "per_seed": {"seeds": seed_list, **res["eval"]},
+            "training": _training(histories[m]),
+            "env_steps": res["env_steps"],
+            "ideal_budget": budget,
+        }
+        walls[m] = float(res["wall_s"])
+    episodes, length = EVAL[size]
+    config = {
+        "size": size,
+        "preset": preset,
+        "slam": base,
+        "twin_learner": base.twin_learner(),
+        "ideal_learner": {b: ideal_config(base, b).ideal_learner() for b in slam.IDEAL_BUDGETS},
+        "evaluation": {
+            "episodes": episodes,
+            "episode_length": length or base.scenario_config().episode_length,
+            "key": "evaluation.heldout_key(seed)",
+            "env": "the real env of the seed's world",
+        },
+        "worlds": "seed s runs in world_seed = s for every method",
+        "real_interactions": base.real_interactions,
+    }
+    result = {
+        "experiment": name_tag.removesuffix("-quick"),
+        "eval_metric": "secure_throughput",
+        "methods": methods,
+        "claims": claims(methods),
+        "wall_s_by_part": walls,
+    }
+    # the run's cost: every part's own compute (restored from the cache on a resume) plus this
+    # process's remainder; wall_s_this_process is the time this invocation took
+    total = time.perf_counter() - t_start
+    result["wall_s_this_process"] = total
+    wall = sum(walls.values()) + max(0.0, total - sum(walls.values()))
+    result = provenance.stamp(result, config, seeds, wall)
+    common.save(folder, "convergence", result)
+    _curves(folder, base, histories, methods)
+    for c in result["claims"]:
+        ci = "n/a" if c["diff_ci95"] is None else f"{c['diff_ci95']:.3f}"
+        print(
+            f"  {c['claim']}: {c['a']} - {c['b']} = {c['diff_mean']:+.3f} ± {ci} (n={c['n']}) "
+            f"-> {c['verdict']}; seeds needed {c['seeds_needed']}"
+        )
+    return folder
+
+
+def _ci(values) -> dict:
+    mean, half = stats.mean_ci(np.asarray(values, float))
+    return {"mean": float(mean), "ci95": float(half)}
+
+
+def _curves(folder: pathlib.Path, base: slam.SlamConfig, histories: dict, methods: dict) -> None:
+    """curves.json, convergence.csv and convergence.png: the training-deployment curves on a
+    common interaction grid (mean and 95% CI over seeds), and the equal-compute Ideal PPO run
+    against the DT methods' held-out finals."""
+    budget = base.real_interactions
+    short = ("dt-ppo", "dt-rppo", "ideal-ppo")
+    grid = np.linspace(0, max(histories[m][0]["interactions"][-1] for m in short), 50)
     curves = {}
-    for method, hs in results.items():
-        ys = np.stack([np.interp(grid, h["interactions"], h["secure_throughput"]) for h in hs])
-        mean, half = common.mean_ci(ys)
-        curves[method] = {"mean": mean, "ci95": half}
-        s = [metrics.summary(h) for h in hs]
-        fin = common.mean_ci([x["final_secure_throughput"] for x in s])
-        reach = common.mean_ci([x["interactions_to_95pct"] for x in s])
-        summary[method] = {"final_secure_throughput": float(fin[0]), "final_ci95": float(fin[1]),
-                           "interactions_to_95pct": float(reach[0]), "interactions_ci95": float(reach[1]),
-                           "seeds": len(hs)}  # fmt: skip
-    window = max(3, len(longs[0]["interactions"]) // 50)
-    own = [float(metrics.trailing_mean(h["secure_throughput"], window)[-1]) for h in longs]
-    ideal_long = {"interactions": longs[0]["interactions"][-1], "factor": factor, "window_updates": window,
-                  "final_secure_throughput": common.mean_ci(own)[0], "final_ci95": common.mean_ci(own)[1]}  # fmt: skip
-    for m in ("dt-rppo", "dt-ppo"):
-        level = summary[m]["final_secure_throughput"]
-        hits = [metrics.interactions_to_reach(h, level, window) for h in longs]
-        ideal_long[f"interactions_to_reach_{m}_final"] = hits  # NaN: never within the long budget
-    summary["ideal-ppo-long"] = ideal_long
-    common.save(folder, "convergence", {"grid": grid, "curves": curves, "summary": summary, "runs": results,
-                                         "config": base, "interaction_budget": budget,
-                                         "ideal_long_runs": longs})  # fmt: skip
+    for m in short:
+        ys = np.stack(
+            [np.interp(grid, h["interactions"], h["secure_throughput"]) for h in histories[m]]
+        )
+        mean, half = stats.mean_ci(ys)
+        curves[m] = {"mean": mean, "ci95": half}
+    runs.write_json(
+        folder / "curves.json",
+        {"label": "training deployments", "grid": grid, "curves": curves, "histories": histories},
+    )
     with open(folder / "convergence.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["interactions"] + [f"{m}_{k}" for m in curves for k in ("mean", "ci95")])
         for i, x in enumerate(grid):
             w.writerow([x] + [curves[m][k][i] for m in curves for k in ("mean", "ci95")])
-    fig, (ax, ax2) = plots.plt.subplots(1, 2, figsize=(13, 4))
+    fig, axes = plots.figure(2, figsize=(13, 4))
+    ax, ax2 = axes
     for m, c in curves.items():
-        plots.band(ax, grid, c["mean"], c["ci95"], f"{m} (n={summary[m]['seeds']})", plots.COLORS[m])
-    ax.set(xlabel="real interactions (UAV reports)", ylabel="real secure throughput (Mbit/slot)",
-           title="Convergence: Ideal PPO vs DT-PPO vs DT-RPPO")  # fmt: skip
+        plots.band(ax, grid, c["mean"], c["ci95"], f"{m} (n={len(histories[m])})", COLORS[m])
+    ax.set(
+        xlabel="real interactions (UAV reports)",
+        ylabel="secure throughput (Mbit/slot)",
+        title="Training deployments: Ideal PPO vs DT-PPO vs DT-RPPO",
+    )
     ax.legend()
-    x_long = np.asarray(longs[0]["interactions"], float)
-    y_long = np.stack([metrics.trailing_mean(h["secure_throughput"], window) for h in longs])
-    mean, half = common.mean_ci(y_long)
-    plots.band(ax2, x_long, mean, half, f"ideal-ppo, {factor}x budget (n={len(longs)})", plots.COLORS["ideal-ppo"])
+    long = histories["ideal-ppo-equal-compute"]
+    x_long = np.asarray(long[0]["interactions"], float)
+    window = max(3, len(x_long) // 50)
+    y_long = np.stack([metrics.trailing_mean(h["secure_throughput"], window) for h in long])
+    mean, half = stats.mean_ci(y_long)
+    plots.band(
+        ax2,
+        x_long,
+        mean,
+        half,
+        f"ideal-ppo, equal compute: training (n={len(long)})",
+        COLORS["ideal-ppo-equal-compute"],
+    )
     for m in ("dt-rppo", "dt-ppo"):
-        ax2.axhline(summary[m]["final_secure_throughput"], color=plots.COLORS[m], ls="--",
-                    label=f"{m} final after {budget} interactions")  # fmt: skip
+        ev = methods[m]["eval"]["sampled"]["mean"]
+        ax2.axhline(
+            ev,
+            color=COLORS[m],
+            ls="--",
+            label=f"{m}: held-out sampled, after {budget} interactions",
+        )
     ax2.axvline(budget, color="k", lw=0.8)
-    ax2.set(xscale="log", xlabel="real interactions (log)", ylabel="real secure throughput (Mbit/slot)",
-            title="How many interactions Ideal PPO needs")  # fmt: skip
+    ax2.set(
+        xscale="log",
+        xlabel="real interactions (log)",
+        ylabel="secure throughput (Mbit/slot)",
+        title="Ideal PPO with the DT learner's compute",
+    )
     ax2.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(folder / "convergence.png", dpi=120)
-    plots.plt.close(fig)
-    for m, s in summary.items():
-        if m == "ideal-ppo-long":
-            print(f"  ideal-ppo x{s['factor']} budget: final {s['final_secure_throughput']:.3f} ± {s['final_ci95']:.3f}; "
-                  f"reaches DT-RPPO's final after {s['interactions_to_reach_dt-rppo_final']} interactions")
-            continue
-        print(f"  {m:10s} final {s['final_secure_throughput']:.3f} ± {s['final_ci95']:.3f}  "
-              f"95% after {s['interactions_to_95pct']:.0f} ± {s['interactions_ci95']:.0f} interactions")
-    return folder
+    plots.save(fig, folder / "convergence.png", dpi=120)

@@ -1,0 +1,117 @@
+"""``jaxdt reproduce convergence --quick``: the result file the issue asks for, end to end.
+
+One CI-sized run (one round, tiny learner, 2 seeds, 4 held-out episodes of 20 slots) through the
+CLI; the tests then read its JSON. The numbers of so small a run mean nothing; its shape, the
+claims' verdicts and the finiteness of every evaluation number are what is checked.
+"""
+
+import json
+import math
+
+import pytest
+
+from jaxdt import cli, stats
+from jaxdt.experiments import convergence
+
+# the module's one CLI run (compiles every program of the experiment) and its cached rerun
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+
+METHODS = ("dt-ppo", "dt-rppo", "ideal-ppo", "ideal-ppo-equal-compute")
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("conv")
+    assert cli.main(["reproduce", "convergence", "--quick", "--seeds", "2", "--out", str(out)]) == 0
+    folder = out / "convergence-quick"
+    assert (folder / "convergence.png").is_file() and (folder / "convergence.csv").is_file()
+    assert (folder / "curves.json").is_file()
+    return json.loads((folder / "convergence.json").read_text()), out
+
+
+def test_result_file_has_every_required_key(result):
+    data, _ = result
+    for key in ("commit", "versions", "config", "seeds", "wall_s", "methods", "claims"):
+        assert key in data, key
+    assert data["seeds"] == 2 and isinstance(data["seeds"], int)
+    assert set(data["versions"]) >= {"jax", "jaxlib", "flax", "optax", "tinygp", "distrax"}
+    assert data["config"]["size"] == "quick" and data["config"]["preset"] == "default"
+    assert math.isfinite(data["wall_s"]) and data["wall_s"] > 0
+    assert set(data["methods"]) == set(METHODS)
+    for m in METHODS:
+        entry = data["methods"][m]
+        for mode in ("greedy", "sampled"):
+            ev = entry["eval"][mode]
+            assert math.isfinite(ev["mean"]) and math.isfinite(ev["ci95"]), (m, mode)
+            assert len(entry["per_seed"][mode]) == 2
+            assert all(math.isfinite(v) for v in entry["per_seed"][mode])
+        assert entry["per_seed"]["seeds"] == [0, 1]
+        assert entry["training"]["label"].startswith("training deployments")
+    # equal real interactions, and the equal-compute baseline trains the DT methods' env steps
+    real = data["config"]["real_interactions"]
+    assert data["methods"]["dt-ppo"]["training"]["real_interactions"] == real
+    compute = data["methods"]["ideal-ppo-equal-compute"]
+    assert compute["ideal_budget"] == "compute"
+    assert compute["env_steps"] == data["methods"]["dt-rppo"]["env_steps"]
+
+
+def test_claims_are_paired_with_verdicts_and_seed_counts(result):
+    data, _ = result
+    claims = data["claims"]
+    assert len(claims) == 7
+    for c in claims:
+        assert set(c) >= set(stats.CLAIM_KEYS) | {"paper", "seeds_needed", "seeds_needed_basis"}
+        assert c["verdict"] in stats.VERDICTS
+        assert c["n"] == 2
+        assert c["seeds_needed"] is None or c["seeds_needed"] >= convergence.MIN_SEEDS
+    pairs = {(c["a"], c["b"]) for c in claims}
+    assert pairs == {
+        ("dt-rppo", "dt-ppo"), ("dt-rppo", "ideal-ppo"), ("ideal-ppo-equal-compute", "dt-rppo")
+    }  # fmt: skip
+    assert sum("interactions" in c["metric"] for c in claims) == 1
+    assert {c["direction"] for c in claims if "interactions" in c["metric"]} == {-1}
+
+
+def test_a_second_run_resumes_from_the_cache(result, capsys):
+    """Every part is cached: the rerun trains nothing and gives the same numbers."""
+    data, out = result
+    assert cli.main(["reproduce", "convergence", "--quick", "--seeds", "2", "--out", str(out)]) == 0
+    again = json.loads((out / "convergence-quick-2" / "convergence.json").read_text())
+    for m in METHODS:
+        assert again["methods"][m]["per_seed"] == data["methods"][m]["per_seed"]
+    assert again["wall_s_by_part"]["dt-slam"] == data["wall_s_by_part"]["dt-slam"]
+
+
+def test_claim_seed_counts():
+    a, b = [4.4, 4.6, 4.5, 4.7], [4.0, 4.2, 4.3, 4.1]
+    c = convergence.claim(a, b, text="t", paper="+8.6%", a="x", b="y", metric="m", direction=1,
+                          paper_fraction=0.086)  # fmt: skip
+    assert c["verdict"] == "reproduced" and c["seeds_needed"] >= 16
+    assert c["effect_for_seeds_needed"] == pytest.approx(0.086 * 4.15)
+    nan = convergence.claim([1.0, float("nan"), 2.0], [0.5, 1.0, 1.0], text="t", paper="p", a="x",
+                            b="y", metric="m", direction=-1)  # fmt: skip
+    assert nan["n"] == 2 and nan["verdict"] in stats.VERDICTS
+
+
+def test_preset_paper_names_its_folder(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake(name, out, quick, seeds, preset):
+        seen.update(name=name, quick=quick, preset=preset)
+        return tmp_path
+
+    monkeypatch.setattr(convergence, "run", fake)
+    argv = ["reproduce", "convergence", "--quick", "--preset", "paper", "--out", str(tmp_path)]
+    assert cli.main(argv) == 0
+    assert seen == {"name": "convergence", "quick": True, "preset": "paper"}
+    assert convergence.tag("convergence", "paper", "quick") == "convergence-paper-quick"
+    assert convergence.tag("convergence", "paper", "full") == "convergence-paper"
+    assert convergence.base_config(True, preset="paper").preset == "paper"
+    assert cli.main(["reproduce", "schemes", "--preset", "paper"]) == 2
+
+
+def test_train_takes_a_preset():
+    args = cli.build_parser().parse_args(["train", "--preset", "paper"])
+    assert args.preset == "paper"
+    assert cli.build_parser().parse_args(["train"]).preset is None
+    assert cli.main(["train", "--preset", "table1"]) == 2
