@@ -145,8 +145,8 @@ def slam_config(raw: dict):
     validate_sections(raw, slam.SlamConfig, reserved)
     try:
         cfg = slam.SlamConfig(**raw)
-        if cfg.method == "ideal-ppo" and hasattr(slam, "ideal_ppo_config"):
-            slam.ideal_ppo_config(cfg)
+        if cfg.method == "ideal-ppo":
+            cfg.ideal_learner()
         else:
             cfg.ppo_config(cfg.twin_timesteps)
     except (ValueError, TypeError) as e:
@@ -219,9 +219,15 @@ def cmd_train(args) -> int:
             raise UsageError(
                 f"--resume {args.resume}: only rounds and log may change on resume, not {changed}"
             )
-        num_seeds = read_json(run / "batch.json", "run batch").get("num_seeds", 1) if (run / "batch.json").is_file() else 1
+        num_seeds = (
+            read_json(run / "batch.json", "run batch").get("num_seeds", 1)
+            if (run / "batch.json").is_file()
+            else 1
+        )
         if args.seeds not in (None, num_seeds):
-            raise UsageError(f"--resume {args.resume}: it runs {num_seeds} seed(s); --seeds cannot change on resume")
+            raise UsageError(
+                f"--resume {args.resume}: it runs {num_seeds} seed(s); --seeds cannot change on resume"
+            )
     else:
         raw = load_config(args.config)
         if args.preset is not None:  # --set preset=... still wins, as every --set does
@@ -245,12 +251,23 @@ def cmd_train(args) -> int:
         runs.write_json(out / "batch.json", {"num_seeds": num_seeds})
         print(f"jaxdt train: {cfg.method}, {cfg.rounds} rounds on {where} -> {out}", flush=True)
     try:
-        result = slam.run(cfg, num_seeds, progress=primary, mesh=mesh, resume=bool(args.resume),
-                          checkpoint_dir=None if out is None or cfg.method == "ideal-ppo" else out / "state")  # fmt: skip
+        result = slam.run(
+            cfg,
+            num_seeds,
+            progress=primary,
+            mesh=mesh,
+            resume=bool(args.resume),
+            checkpoint_dir=None if out is None or cfg.method == "ideal-ppo" else out / "state",
+        )
     except ValueError as e:  # e.g. num_envs not divisible by the device count, changed config
         raise UsageError(str(e)) from e
-    checksum = float(sum(np.abs(np.asarray(x, np.float64)).sum() for x in jax.tree.leaves(result.policy)))
-    print(f"[process {jax.process_index()}/{jax.process_count()}] policy checksum {checksum!r}", flush=True)
+    checksum = float(
+        sum(np.abs(np.asarray(x, np.float64)).sum() for x in jax.tree.leaves(result.policy))
+    )
+    print(
+        f"[process {jax.process_index()}/{jax.process_count()}] policy checksum {checksum!r}",
+        flush=True,
+    )
     if not primary:
         return 0
     from jaxdt.experiments import metrics
@@ -266,7 +283,9 @@ def cmd_train(args) -> int:
     ci = "" if len(finals) == 1 else f" ± {half:.3f} (95% CI, {len(finals)} seeds)"
     print(f"final real secure throughput {mean:.3f}{ci} Mbit/slot")
     gif = deployment_animation(cfg, result[0], out / "deployment.gif")
-    print(f"wrote {out / 'config.json'}, {out / 'metrics.json'}, {fig}, {gif}, {out / 'checkpoint'}")
+    print(
+        f"wrote {out / 'config.json'}, {out / 'metrics.json'}, {fig}, {gif}, {out / 'checkpoint'}"
+    )
     return 0
 
 
@@ -286,7 +305,9 @@ def deployment_animation(cfg, run, path: pathlib.Path, slots: int = 100) -> path
     key = jax.random.PRNGKey(10_000 + cfg.seed)
     traces = rollout.deploy_traces(env, params, act, run.policy["actor"], key, slots)
     bs = (env.cfg.bs_x, env.cfg.bs_y)
-    return animation.deployment_gif(traces, path, env.cfg.area_size, bs, np.asarray(params.world.gu_pos))
+    return animation.deployment_gif(
+        traces, path, env.cfg.area_size, bs, np.asarray(params.world.gu_pos)
+    )
 
 
 def parse_grid(items: list[str]) -> dict:
@@ -395,9 +416,13 @@ def cmd_reproduce(args) -> int:
         )
     for n in names:
         folder = experiments.run(
-            n, out=args.out, quick=args.quick, seeds=args.seeds, cached_only=args.cached_only,
+            n,
+            out=args.out,
+            quick=args.quick,
+            seeds=args.seeds,
+            cached_only=args.cached_only,
             preset=args.preset,
-        )  # fmt: skip
+        )
         print(f"[{n}] wrote {folder}", flush=True)
     return 0
 
@@ -598,9 +623,16 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="learner settings: default (this project's) or paper (Table I's); default: default",
     )
-    t.add_argument("--resume", metavar="RUN", help="continue RUN (a run folder) after its last finished round")
-    t.add_argument("--seeds", type=int, default=None, metavar="S",
-                   help="run seeds seed..seed+S-1 as one batched program (per-seed metrics, mean ± 95%% CI)")
+    t.add_argument(
+        "--resume", metavar="RUN", help="continue RUN (a run folder) after its last finished round"
+    )
+    t.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        metavar="S",
+        help="run seeds seed..seed+S-1 as one batched program (per-seed metrics, mean ± 95%% CI)",
+    )
     d = t.add_argument_group("several processes / hosts (jax.distributed; see docs/SCALING.md)")
     d.add_argument("--distributed", action="store_true", help="join a multi-process run")
     d.add_argument(

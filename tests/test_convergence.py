@@ -66,8 +66,10 @@ def test_claims_are_paired_with_verdicts_and_seed_counts(result):
         assert c["seeds_needed"] is None or c["seeds_needed"] >= convergence.MIN_SEEDS
     pairs = {(c["a"], c["b"]) for c in claims}
     assert pairs == {
-        ("dt-rppo", "dt-ppo"), ("dt-rppo", "ideal-ppo"), ("ideal-ppo-equal-compute", "dt-rppo")
-    }  # fmt: skip
+        ("dt-rppo", "dt-ppo"),
+        ("dt-rppo", "ideal-ppo"),
+        ("ideal-ppo-equal-compute", "dt-rppo"),
+    }
     assert sum("interactions" in c["metric"] for c in claims) == 1
     assert {c["direction"] for c in claims if "interactions" in c["metric"]} == {-1}
 
@@ -84,12 +86,21 @@ def test_a_second_run_resumes_from_the_cache(result, capsys):
 
 def test_claim_seed_counts():
     a, b = [4.4, 4.6, 4.5, 4.7], [4.0, 4.2, 4.3, 4.1]
-    c = convergence.claim(a, b, text="t", paper="+8.6%", a="x", b="y", metric="m", direction=1,
-                          paper_fraction=0.086)  # fmt: skip
+    c = convergence.claim(
+        a, b, text="t", paper="+8.6%", a="x", b="y", metric="m", direction=1, paper_fraction=0.086
+    )
     assert c["verdict"] == "reproduced" and c["seeds_needed"] >= 16
     assert c["effect_for_seeds_needed"] == pytest.approx(0.086 * 4.15)
-    nan = convergence.claim([1.0, float("nan"), 2.0], [0.5, 1.0, 1.0], text="t", paper="p", a="x",
-                            b="y", metric="m", direction=-1)  # fmt: skip
+    nan = convergence.claim(
+        [1.0, float("nan"), 2.0],
+        [0.5, 1.0, 1.0],
+        text="t",
+        paper="p",
+        a="x",
+        b="y",
+        metric="m",
+        direction=-1,
+    )
     assert nan["n"] == 2 and nan["verdict"] in stats.VERDICTS
 
 

@@ -15,17 +15,35 @@ def _result(commit="0123456789abcdef", diff=0.3):
     b = [4.0, 4.2, 3.9, 4.1]
     a = [x + diff + 0.01 * i for i, x in enumerate(b)]
     claims = [
-        {**stats.paired(a, b, claim="RPPO +8.6% secure throughput", metric="secure_throughput",
-                        a_name="dt-rppo", b_name="dt-ppo"), "paper": "+8.6%"},
-        {**stats.paired(b, b, claim="a | b claim", metric="m", a_name="x", b_name="y"),
-         "paper": "x > y"},
-    ]  # fmt: skip
+        {
+            **stats.paired(
+                a,
+                b,
+                claim="RPPO +8.6% secure throughput",
+                metric="secure_throughput",
+                a_name="dt-rppo",
+                b_name="dt-ppo",
+            ),
+            "paper": "+8.6%",
+        },
+        {
+            **stats.paired(b, b, claim="a | b claim", metric="m", a_name="x", b_name="y"),
+            "paper": "x > y",
+        },
+    ]
     eval_ = {"greedy": {"mean": 4.25, "ci95": 0.125}, "sampled": {"mean": 4.0, "ci95": 0.5}}
     return {
-        "commit": commit, "dirty": False, "versions": {"jax": "0"}, "seeds": 4, "wall_s": 90.0,
-        "methods": {"dt-ppo": {"eval": eval_}, "dt-rppo": {"eval": {**eval_, "gap": eval_["greedy"]}}},
+        "commit": commit,
+        "dirty": False,
+        "versions": {"jax": "0"},
+        "seeds": 4,
+        "wall_s": 90.0,
+        "methods": {
+            "dt-ppo": {"eval": eval_},
+            "dt-rppo": {"eval": {**eval_, "gap": eval_["greedy"]}},
+        },
         "claims": claims,
-    }  # fmt: skip
+    }
 
 
 @pytest.fixture

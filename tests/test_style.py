@@ -14,9 +14,13 @@ PATHS = ["jaxdt", "tests", "benchmarks"]
 
 
 def ruff() -> list[str]:
-    exe = shutil.which("ruff", path=str(pathlib.Path(sys.executable).parent)) or shutil.which("ruff")
+    exe = shutil.which("ruff", path=str(pathlib.Path(sys.executable).parent)) or shutil.which(
+        "ruff"
+    )
     if exe is None:
-        pytest.fail("ruff is not installed: it is part of the test extra (pip install -e '.[test]')")
+        pytest.fail(
+            "ruff is not installed: it is part of the test extra (pip install -e '.[test]')"
+        )
     return [exe]
 
 
