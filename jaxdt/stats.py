@@ -105,7 +105,8 @@ def seeds_needed(
 def min_detectable_effect(n: int, paired_sd: float, alpha: float = 0.05, power: float = 0.8):
     """Smallest |mean paired difference| a two-sided paired t-test at ``alpha`` on ``n`` pairs
     with difference sd ``paired_sd`` detects with probability ``power``: the exact noncentral-t
-    power solved for the effect by ``scipy.optimize.brentq``. None for n < 2; 0 when sd = 0."""
+    power solved for the effect by ``scipy.optimize.brentq``. None for n < 2 or where scipy's
+    noncentral t is undefined (n = 2); 0 when sd = 0."""
     if n < 2:
         return None
     if paired_sd <= 0:
@@ -115,9 +116,14 @@ def min_detectable_effect(n: int, paired_sd: float, alpha: float = 0.05, power: 
         return paired_power(n, effect, paired_sd, alpha) - power
 
     hi = paired_sd
-    while short(hi) < 0:
+    for _ in range(200):
+        gap = short(hi)
+        if not math.isfinite(gap):  # scipy's noncentral t gives NaN at 1 degree of freedom
+            return None
+        if gap >= 0:
+            return float(optimize.brentq(short, 0.0, hi, xtol=1e-12 * paired_sd, rtol=1e-10))
         hi *= 2.0
-    return float(optimize.brentq(short, 0.0, hi, xtol=1e-12 * paired_sd, rtol=1e-10))
+    return None
 
 
 def relative_effect(fraction: float, baseline) -> float:
