@@ -120,10 +120,6 @@ class ScenarioConfig:
         check_keys("ScenarioConfig", overrides, _RULES, what="scenario field")
         return dataclasses.replace(self, **overrides)
 
-    @property
-    def slot_seconds(self) -> float:
-        return self.t_fly + self.t_collect + self.t_relay
-
     def params(self) -> EnvParams:
         """The numeric fields as a pytree of arrays (vmappable scenario data)."""
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731

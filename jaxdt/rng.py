@@ -1,8 +1,8 @@
 """Random draws of any shape, drawn flat and reshaped.
 
-Measured with jax 0.11.2 on the CPU under vmap: ``jax.random.normal(key, (30, 3, 2))`` is ~9x
-slower than ``jax.random.normal(key, (180,)).reshape(30, 3, 2)`` (same bits, different layout of
-the threefry output). Every per-step draw in jaxdt goes through here.
+On the CPU under vmap, ``jax.random.normal(key, (30, 3, 2))`` measured several times slower than
+``jax.random.normal(key, (180,)).reshape(30, 3, 2)`` (same bits, a different layout of the
+threefry output; docs/PERFORMANCE.md). Every per-step draw in jaxdt goes through here.
 """
 
 from __future__ import annotations
@@ -39,9 +39,9 @@ def pair_normals(key: jax.Array, rows: jax.Array, num_cols: int) -> tuple[jax.Ar
     Why not ``jax.random``: its partitionable threefry spends one hash per 32-bit output and an
     ``erf_inv`` per normal, and per-row ``fold_in`` keys (the way to get the prefix property)
     vectorise over one row only. This is one hash per pair over the whole grid, returned as two
-    planes (an interleaved [R, C, 2] output computes both transforms per element): the slot's
-    240 Rician normals cost 0.8 us per env instead of 2.3 (1,024 envs, one CPU device,
-    docs/PERFORMANCE.md). The hash is JAX's own (``jax.extend.random.threefry_2x32``).
+    planes (an interleaved [R, C, 2] output computes both transforms per element), measured
+    several times cheaper per slot (docs/PERFORMANCE.md). The hash is JAX's own
+    (``jax.extend.random.threefry_2x32``).
     """
     pair_key = jax.random.bits(key, (2,), jnp.uint32)  # any PRNG impl -> a threefry key pair
     num_rows = rows.shape[0]
