@@ -103,30 +103,8 @@ def trace_record(params):
     return record
 
 
-def deploy_traces(env, params, act: Callable, actor_params, key, slots: int) -> dict:
-    """A policy's trajectory in an env for ``slots`` slots from a fresh reset (auto-reset after
-    T), as NumPy arrays [slots, ...] of ``trace_record``'s fields. Jitted per call site."""
-
-    def run(actor_params, key):
-        _, state = env.reset(key, params)
-        _, _, traces = scan_slots(
-            env,
-            params,
-            act,
-            actor_params,
-            state,
-            jax.random.fold_in(key, 1),
-            slots,
-            trace_record(params),
-        )
-        return traces
-
-    return jax.tree.map(np.asarray, jax.jit(run)(actor_params, key))
-
-
-def deploy_traces_batch(env, params, act: Callable, actor_params, keys, slots: int) -> dict:
-    """``deploy_traces`` for S runs at once: params (EnvParams) [S], actor_params [S, ...],
-    keys [S, 2] -> NumPy arrays [S, slots, ...] (one vmapped program)."""
+def _trace_run(env, act: Callable, slots: int):
+    """-> run(params, actor_params, key) -> traces [slots, ...] from a fresh reset."""
 
     def run(params, actor_params, key):
         _, state = env.reset(key, params)
@@ -142,7 +120,21 @@ def deploy_traces_batch(env, params, act: Callable, actor_params, keys, slots: i
         )
         return traces
 
-    return jax.tree.map(np.asarray, jax.jit(jax.vmap(run))(params, actor_params, keys))
+    return run
+
+
+def deploy_traces(env, params, act: Callable, actor_params, key, slots: int) -> dict:
+    """A policy's trajectory in an env for ``slots`` slots from a fresh reset (auto-reset after
+    T), as NumPy arrays [slots, ...] of ``trace_record``'s fields. Jitted per call site."""
+    traces = jax.jit(_trace_run(env, act, slots))(params, actor_params, key)
+    return jax.tree.map(np.asarray, traces)
+
+
+def deploy_traces_batch(env, params, act: Callable, actor_params, keys, slots: int) -> dict:
+    """``deploy_traces`` for S runs at once: params (EnvParams) [S], actor_params [S, ...],
+    keys [S, 2] -> NumPy arrays [S, slots, ...] (one vmapped program)."""
+    traces = jax.jit(jax.vmap(_trace_run(env, act, slots)))(params, actor_params, keys)
+    return jax.tree.map(np.asarray, traces)
 
 
 __all__ = [
