@@ -224,6 +224,7 @@ def sweep_vs_separate(quick: bool) -> dict:
     cfg = sweep.SweepConfig(
         grid={"jamming_power_dbm": powers},
         seeds=1,
+        chunk_runs=16,  # all 16 runs in one program (by default a sweep trains seeds=1 at a time)
         total_timesteps=16 * 50 * (2 if quick else 10),
         ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 4, "hidden_sizes": [64, 64]},
     )

@@ -5,7 +5,7 @@
     jaxdt train --resume RUN [--set rounds=N]          # continue a run from its last round
     jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
-    jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...]
+    jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...] [--no-cache]
     jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs] [--cached-only] [--preset paper]
     jaxdt report [--check]                             # results tables from docs/results/*.json
     jaxdt bench NAME [--quick]
@@ -352,7 +352,9 @@ def cmd_sweep(args) -> int:
     mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
     out = runs.new_run_dir(args.out, args.name or "sweep")
     runs.write_json(out / "config.json", cfg)
-    result = sweep.run(cfg, mesh=mesh)
+    # finished chunks are kept here: the same command, rerun after a kill, trains only the rest
+    cache = None if args.no_cache else pathlib.Path(args.out) / ".cache" / "sweep"
+    result = sweep.run(cfg, mesh=mesh, cache_dir=cache)
     runs.write_json(out / "sweep.json", result)
     import csv
 
@@ -523,6 +525,10 @@ def _sweep_epilog() -> str:
             "  scenario.  scenario.<field> for any ScenarioConfig field (see jaxdt train --help)",
             _wrapped("ppo.", ppo_keys),
             "",
+            "a killed sweep loses at most the chunk in flight: the runs are trained chunk_runs at a",
+            "time (default: --seeds), every finished chunk is kept under OUT/.cache/sweep/, and the",
+            "same command run again trains only the chunks not yet there (--no-cache: keep none).",
+            "",
             "examples:",
             "  jaxdt sweep --grid jamming_power_dbm=18,24,30 --seeds 3",
             "  jaxdt sweep --grid num_gus=10,20,30 --grid jam_scheme=fixed_jamming,no_jamming \\",
@@ -679,7 +685,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="SweepConfig fields: total_timesteps=..., scenario.num_uavs=..., ppo.num_envs=...",
     )
     w.add_argument("--name", help="run folder name (default sweep)")
-    w.add_argument("--out", default="runs")
+    w.add_argument("--out", default="runs", help="parent folder of run folders and of .cache/")
+    w.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="keep no finished chunks under OUT/.cache/sweep/ and reuse none (default: keep, reuse)",
+    )
     w.set_defaults(fn=cmd_sweep)
     r = sub.add_parser(
         "reproduce", help="reproduce a figure of the paper (or all)", epilog_fn=_reproduce_epilog

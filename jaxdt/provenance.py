@@ -5,11 +5,16 @@ result file records ``commit`` (git HEAD of the checkout jaxdt is imported from,
 when tracked files differ from it), ``versions`` of the numerical stack, the Python version, and
 the run's ``config``, ``seeds`` and ``wall_s`` (``stamp``). Nothing here needs git: outside a
 checkout (an installed wheel) or without a git binary, the commit is ``"unknown"``.
+
+``model_fingerprint`` is the other half of a cached result's identity: a hash of the source files
+that decide a run's numbers, so that a cache (``experiments.common.cached``, the chunks of
+``jaxdt.sweep``) never serves numbers of changed model code.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import pathlib
 import platform
 import subprocess
@@ -20,6 +25,31 @@ PACKAGES = ("jax", "jaxlib", "flax", "optax", "tinygp", "distrax", "numpy", "sci
 
 # the checkout jaxdt is imported from (jaxdt/..); only trusted if git says it is a repo's top level
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+# the modules whose code decides a run's numbers, relative to the package (jaxdt/); a cached result
+# is reused only while they are unchanged. The experiments' own code (deployment, seeds, sweeps)
+# counts too; only plots.py, which draws cached numbers and never computes them, is left out so
+# that restyling a figure keeps the cache.
+# a table: one row per line reads better than one item per line
+MODEL_CODE = (
+    "config.py", "physics.py", "rng.py", "rollout.py", "slam", "sweep.py", "parallel.py", "envs", "rl", "twin",
+    "experiments",
+)  # fmt: skip
+NOT_MODEL_CODE = ("experiments/plots.py",)
+
+
+@functools.cache  # once per process: call it at import, when the code it describes was just read
+def model_fingerprint() -> str:
+    """sha256 of the source files that decide a run's numbers (the model, twin and learners)."""
+    pkg = pathlib.Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for part in MODEL_CODE:
+        for f in sorted((pkg / part).rglob("*.py")) if (pkg / part).is_dir() else [pkg / part]:
+            if f.relative_to(pkg).as_posix() in NOT_MODEL_CODE:
+                continue
+            h.update(f.relative_to(pkg).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def _git(*args: str, cwd: pathlib.Path = ROOT) -> str | None:

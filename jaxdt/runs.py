@@ -57,6 +57,33 @@ def write_text_atomic(path: pathlib.Path, text: str) -> None:
         raise
 
 
+def write_bytes_atomic(path: pathlib.Path, data: bytes) -> None:
+    """``write_text_atomic`` for bytes, made durable too: the temporary file is fsynced before
+    ``os.replace`` (and the directory after it, where the OS allows), so a file that exists under
+    its final name holds all of ``data`` even after a crash of the machine (cache entries)."""
+    path = pathlib.Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    try:  # the rename itself survives a power cut once the directory is synced (POSIX only)
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dir_fd)
+    except OSError:
+        pass
+    finally:
+        os.close(dir_fd)
+
+
 def write_json(path: pathlib.Path, obj: Any) -> None:
     """``obj`` as indented JSON (``to_jsonable``), written atomically (``write_text_atomic``)."""
     write_text_atomic(path, json.dumps(to_jsonable(obj), indent=2))

@@ -227,3 +227,197 @@ def test_sweep_config_errors():
         sweep.SweepConfig(grid={"jamming_power_dbm": [24.0, 99.0]})
     with pytest.raises(ValueError, match=r"grid\['lam'\]=\[\] must be a non-empty list"):
         sweep.SweepConfig(grid={"lam": []})
+
+
+# --- chunks: one compile for every chunk, and a killed sweep keeps its finished chunks --------
+
+# 2 scenarios x 2 seeds = 4 runs; chunk_runs=1: 4 chunks of one run. A static eavesdropper and
+# one LE-UAV: the quickest program to compile
+TINY_SCENARIO = {"episode_length": 20, "follower": "static", "num_uavs": 1}
+TINY = dict(
+    grid={"num_gus": [4, 6]},
+    seeds=2,
+    deploy_slots=10,
+    total_timesteps=2 * 8 * 20,
+    scenario=TINY_SCENARIO,
+    ppo={"num_envs": 8, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]},
+)
+
+
+def _counting_traces(mp, traces: list):
+    """Patch ``sweep.make_train`` so that every trace of a run's train appends to ``traces``."""
+    real = sweep.make_train
+
+    def make_train(cfg, env):
+        train = real(cfg, env)
+
+        def counted(key, params):
+            traces.append(1)
+            return train(key, params)
+
+        return counted
+
+    mp.setattr(sweep, "make_train", make_train)
+
+
+def _assert_same_numbers(a, b, rtol=1e-4, atol=1e-5):
+    for m in (*sweep.METRICS, "episode_return"):
+        np.testing.assert_allclose(
+            a[m]["per_seed"], b[m]["per_seed"], rtol=rtol, atol=atol, err_msg=m
+        )
+    for m in sweep.METRICS:
+        np.testing.assert_allclose(a["curves"][m], b["curves"][m], rtol=rtol, atol=atol)
+    if "deployed" in a or "deployed" in b:
+        for m in sweep.METRICS:
+            np.testing.assert_allclose(
+                a["deployed"][m]["per_seed"],
+                b["deployed"][m]["per_seed"],
+                rtol=10 * rtol,
+                atol=10 * atol,
+                err_msg=f"deployed {m}",
+            )
+
+
+@pytest.fixture(scope="module")
+def chunked(tmp_path_factory):
+    """The TINY sweep in 4 chunks of one run, cached: (cfg, result, cache dir, traces)."""
+    cfg = sweep.SweepConfig(**TINY, chunk_runs=1)
+    cache = tmp_path_factory.mktemp("sweep-cache")
+    traces: list = []
+    with pytest.MonkeyPatch.context() as mp:
+        _counting_traces(mp, traces)
+        res = sweep.run(cfg, log=False, cache_dir=cache)
+    return cfg, res, cache, len(traces)
+
+
+def test_chunk_width_and_its_validation():
+    cfg = sweep.SweepConfig(**TINY)
+    assert cfg.chunk_runs == 0 and cfg.chunk_width() == 2 and cfg.chunk_width(2) == 2
+    assert cfg.chunk_width(3) == 3  # rounded up to the device count
+    three = sweep.SweepConfig(**{**TINY, "seeds": 3})
+    assert three.chunk_width(2) == 4
+    assert sweep.SweepConfig(**TINY, chunk_runs=3).chunk_width(2) == 4
+    assert sweep.SweepConfig(**TINY, chunk_runs=100).chunk_width() == 4  # at most every run
+    assert sweep.SweepConfig(**TINY, chunk_runs=100).chunk_width(3) == 6
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match=r"SweepConfig.chunk_runs=.* must be an integer >= 0"):
+            sweep.SweepConfig(**TINY, chunk_runs=bad)
+
+
+def test_chunked_sweep_is_the_one_program_sweep_and_compiles_once(chunked):
+    """4 chunks of one run: traced (so compiled) once, and the same numbers as all 4 runs in one
+    program (a run's key does not depend on its chunk); deployment per chunk too."""
+    cfg, res, _, traces = chunked
+    assert traces == 1
+    assert res["chunks"] == {"runs": 1, "count": 4, "cached": 0}
+    assert res["compile_s"] > 0 and res["run_s"] > 0
+    whole = sweep.run(sweep.SweepConfig(**TINY, chunk_runs=100), log=False)
+    assert whole["chunks"] == {"runs": 4, "count": 1, "cached": 0}
+    _assert_same_numbers(res, whole)
+    assert np.shape(res["deployed"]["secure_throughput"]["per_seed"]) == (2, 2)
+    # the runs differ, so the comparison is not of four copies of one run
+    assert len({round(x, 6) for x in np.ravel(res["secure_throughput"]["per_seed"])}) == 4
+
+
+def test_a_rerun_trains_only_the_missing_or_broken_chunks(chunked, tmp_path, capsys):
+    import shutil
+
+    cfg, first, cache, _ = chunked
+    shutil.copytree(cache, tmp_path, dirs_exist_ok=True)
+    (folder,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    assert sorted(p.name for p in folder.glob("chunk-*.npz")) == [
+        f"chunk-{c:05d}.npz" for c in range(4)
+    ]
+    assert not list(folder.glob(".*.tmp"))  # every write was renamed into place
+    (folder / "chunk-00002.npz").unlink()  # never finished
+    (folder / "chunk-00001.npz").write_bytes(b"PK\x03\x04 not a whole npz")  # damaged on disk
+    (folder / ".chunk-00003.npz.abc.tmp").write_bytes(b"half")  # a killed writer's leftover
+    capsys.readouterr()
+    traces: list = []
+    with pytest.MonkeyPatch.context() as mp:
+        _counting_traces(mp, traces)
+        again = sweep.run(cfg, log=True, cache_dir=tmp_path)
+    log = capsys.readouterr().out
+    assert f"[sweep] 2/4 chunks cached under {folder}" in log
+    assert "chunk-00001.npz is unusable" in log
+    assert "chunk 2/4 trained" in log and "chunk 3/4 trained" in log
+    assert "chunk 1/4 trained" not in log and "chunk 4/4 trained" not in log
+    assert len(traces) == 1 and again["chunks"]["cached"] == 2
+    _assert_same_numbers(again, first, rtol=1e-6, atol=1e-7)
+    # everything cached now: nothing compiled or trained
+    with pytest.MonkeyPatch.context() as mp:
+        traces.clear()
+        _counting_traces(mp, traces)
+        cached = sweep.run(cfg, log=False, cache_dir=tmp_path)
+    assert traces == [] and cached["compile_s"] == 0.0 and cached["chunks"]["cached"] == 4
+    _assert_same_numbers(cached, first, rtol=1e-6, atol=1e-7)
+    # another config (here: its seed) is another folder of chunks
+    other = sweep.SweepConfig(**TINY, chunk_runs=1, seed=1)
+    assert sweep._cache_folder(other, tmp_path, 1, 1) != folder
+
+
+# a sweep of 4 chunks, each long enough (about a second) for the kill to land mid-sweep, and its
+# spelling on the command line
+KILL_SWEEP = dict(
+    grid={"num_gus": [4, 6]},
+    seeds=2,
+    chunk_runs=1,
+    total_timesteps=25 * 32 * 20,
+    scenario=TINY_SCENARIO,
+    ppo={"num_envs": 32, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]},
+)
+KILL_ARGS = [
+    "sweep", "--grid", "num_gus=4,6", "--seeds", "2", "--set", "chunk_runs=1", "--set", "total_timesteps=16000",
+    "--set", "scenario.episode_length=20", "--set", "scenario.follower=static", "--set", "scenario.num_uavs=1",
+    "--set", "ppo.num_envs=32", "--set", "ppo.num_steps=20", "--set", "ppo.num_minibatches=2",
+    "--set", "ppo.hidden_sizes=[16,16]",
+]  # fmt: skip
+
+
+def _sweep_cli(out):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": "", "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "jaxdt", *KILL_ARGS, "--out", str(out)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+@pytest.mark.slow
+def test_a_killed_sweep_rerun_loses_only_the_chunk_in_flight(tmp_path):
+    """``jaxdt sweep`` SIGKILLed once its first chunk is on disk, then run again with the same
+    arguments: the rerun loads the finished chunks, trains the rest, and its sweep.json is the
+    uninterrupted sweep's."""
+    import json
+    import re
+    import signal
+    import time
+
+    killed = _sweep_cli(tmp_path)
+    deadline = time.monotonic() + 280
+    while not list((tmp_path / ".cache" / "sweep").glob("*/chunk-*.npz")):
+        assert killed.poll() is None, killed.stdout.read()[-3000:]
+        assert time.monotonic() < deadline, "the first chunk was never written"
+        time.sleep(0.01)
+    killed.send_signal(signal.SIGKILL)
+    killed.wait(30)
+    killed.stdout.close()
+    assert not (tmp_path / "sweep" / "sweep.json").exists()  # it died mid-sweep
+    again = _sweep_cli(tmp_path)
+    out = again.communicate(timeout=280)[0]
+    assert again.returncode == 0, out[-3000:]
+    cached = re.search(r"\[sweep\] (\d)/4 chunks cached under (\S+)", out)
+    assert cached and 1 <= int(cached[1]) < 4, out[-3000:]
+    assert str(tmp_path / ".cache" / "sweep") in cached[2]
+    written = re.search(r"wrote (\S+sweep\.json)", out)[1]
+    assert written.endswith("sweep-2/sweep.json")  # a new run folder; the chunks are shared
+    got = json.loads(open(written).read())
+    ref = sweep.run(sweep.SweepConfig(**KILL_SWEEP), log=False)  # uninterrupted, in process
+    assert got["chunks"]["cached"] == int(cached[1]) and ref["chunks"]["count"] == 4
+    _assert_same_numbers(got, ref)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import pathlib
@@ -12,7 +11,7 @@ from typing import Any
 import jax
 
 import jaxdt
-from jaxdt import rollout, runs, slam, stats
+from jaxdt import provenance, rollout, runs, slam, stats
 from jaxdt.rl import ppo
 
 mean_ci = stats.mean_ci  # the experiments' seeds -> mean and 95% CI (scipy's t)
@@ -53,30 +52,11 @@ def slam_batch(
     return _SLAM_RUNS[what]
 
 
-# the modules whose code decides a run's numbers; a cached result is reused only while they are
-# unchanged. The experiments' own code (deployment, seeds, sweeps) counts too; only plots.py, which
-# draws cached numbers and never computes them, is left out so that restyling a figure keeps the cache.
-# a table: one row per line reads better than one item per line
-_MODEL_CODE = (
-    "config.py", "physics.py", "rng.py", "rollout.py", "slam", "sweep.py", "parallel.py", "envs", "rl", "twin",
-    "experiments",
-)  # fmt: skip
-_NOT_MODEL_CODE = ("experiments/plots.py",)
-
-
-@functools.cache  # once per process, when the code it describes has just been imported
-def model_fingerprint() -> str:
-    """sha256 of the source files that decide a run's numbers (the model, twin and learners)."""
-    root = pathlib.Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for part in _MODEL_CODE:
-        for f in sorted((root / part).rglob("*.py")) if (root / part).is_dir() else [root / part]:
-            if f.relative_to(root).as_posix() in _NOT_MODEL_CODE:
-                continue
-            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
-    return h.hexdigest()[:16]
-
-
+# the model code's fingerprint lives in jaxdt.provenance (jaxdt.sweep, a layer below, keys its
+# chunk cache by it too); re-exported here, where ``cache_key`` looks it up at call time
+_MODEL_CODE = provenance.MODEL_CODE
+_NOT_MODEL_CODE = provenance.NOT_MODEL_CODE
+model_fingerprint = provenance.model_fingerprint
 model_fingerprint()  # fixed at import, alongside the model code this process runs
 
 
