@@ -41,8 +41,9 @@ run: install
 	$(BIN)/jaxdt train
 
 # Every test has a per-test timeout (pyproject); the whole suite is bounded too so a hang fails fast.
+# One worker per core (pytest-xdist), a test file per worker at a time: module fixtures are built once.
 test: install-test
-	timeout 40m $(BIN)/python -m pytest -q --timeout=600 tests
+	timeout 40m $(BIN)/python -m pytest -q --timeout=600 -n auto --dist loadfile tests
 
 bench: install-bench
 	$(BIN)/python benchmarks/env_throughput.py

@@ -11,3 +11,38 @@ os.environ.setdefault("MPLBACKEND", "Agg")  # no display in tests; the library f
 flags = os.environ.get("XLA_FLAGS", "")
 if "xla_force_host_platform_device_count" not in flags:
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2".strip()
+
+# One persistent XLA compilation cache for the session, its xdist workers and the subprocesses
+# the tests start (they inherit the environment): tests that build the same small programs (the
+# CLI runs, the kill-and-resume tests, the notebooks) compile each once. A cache read that fails
+# (say, an entry cut short by a killed writer) is a warning and a fresh compile in jax, never a
+# wrong program: entries are keyed by the HLO, the compile options and the jax/jaxlib versions.
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", os.path.join(_ROOT, ".pytest_cache", "jax-compilation")
+)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+
+# The long test files first, so that with one xdist worker per core (`make test`: --dist
+# loadfile, a file per worker at a time) the suite does not end on one long file alone. Order
+# only: every file still runs.
+_LONG_FIRST = (
+    "test_notebooks.py",
+    "test_distributed.py",
+    "test_faults.py",
+    "test_convergence.py",
+    "test_stackelberg.py",
+    "test_slam.py",
+    "test_sweep.py",
+    "test_checkpoint.py",
+    "test_twin.py",
+    "test_rollout.py",
+    "test_evaluation.py",
+    "test_parallel.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(_LONG_FIRST)}
+    # a stable sort: the order within a file is kept
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))

@@ -1,12 +1,19 @@
 """``jaxdt reproduce convergence --quick``: the result file the issue asks for, end to end.
 
 One CI-sized run (one round, tiny learner, 2 seeds, 4 held-out episodes of 20 slots) through the
-CLI; the tests then read its JSON. The numbers of so small a run mean nothing; its shape, the
+CLI, killed (SIGKILL) midway and run again with the same arguments; the tests then read its JSON
+and check that the rerun reused what the killed process had finished. The numbers of so small a run mean nothing; its shape, the
 claims' verdicts and the finiteness of every evaluation number are what is checked.
 """
 
 import json
 import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -19,18 +26,50 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 METHODS = ("dt-ppo", "dt-rppo", "ideal-ppo", "ideal-ppo-equal-compute")
 
 
+ARGV = ["reproduce", "convergence", "--quick", "--seeds", "2"]
+
+
+def _killed_midway(out):
+    """``jaxdt reproduce convergence --quick`` as a subprocess, SIGKILLed at a random instant
+    after its DT-SLAM batch is checkpointed (in the Ideal PPO training or its evaluation).
+    -> {cache entry: inode} of what it had finished."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jaxdt", *ARGV, "--out", str(out)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    cache, deadline = out / ".cache" / "convergence-quick", time.monotonic() + 500
+    while not list(cache.glob("slam-*/round-00000")):
+        if proc.poll() is not None:
+            pytest.fail(f"reproduce ended before the kill:\n{proc.stdout.read()[-3000:]}")
+        assert time.monotonic() < deadline, "the DT-SLAM batch was never checkpointed"
+        time.sleep(0.01)
+    time.sleep(random.Random(0).uniform(0.0, 3.0))
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    proc.stdout.close()
+    finished = [*cache.glob("slam-*/round-00000"), *cache.glob("*.json")]
+    return {p: p.stat().st_ino for p in finished}
+
+
 @pytest.fixture(scope="module")
 def result(tmp_path_factory):
+    """The experiment killed midway, then run again with the same arguments (in process)."""
     out = tmp_path_factory.mktemp("conv")
-    assert cli.main(["reproduce", "convergence", "--quick", "--seeds", "2", "--out", str(out)]) == 0
-    folder = out / "convergence-quick"
+    finished = _killed_midway(out)
+    assert not list(out.glob("convergence-quick*/convergence.json"))  # it died before the end
+    assert cli.main([*ARGV, "--out", str(out)]) == 0
+    (folder,) = [f for f in out.glob("convergence-quick*") if (f / "convergence.json").is_file()]
     assert (folder / "convergence.png").is_file() and (folder / "convergence.csv").is_file()
     assert (folder / "curves.json").is_file()
-    return json.loads((folder / "convergence.json").read_text()), out
+    return json.loads((folder / "convergence.json").read_text()), out, finished
 
 
 def test_result_file_has_every_required_key(result):
-    data, _ = result
+    data, _, _ = result
     for key in ("commit", "versions", "config", "seeds", "wall_s", "methods", "claims"):
         assert key in data, key
     assert data["seeds"] == 2 and isinstance(data["seeds"], int)
@@ -56,7 +95,7 @@ def test_result_file_has_every_required_key(result):
 
 
 def test_claims_are_paired_with_verdicts_and_seed_counts(result):
-    data, _ = result
+    data, _, _ = result
     claims = data["claims"]
     assert len(claims) == 7
     for c in claims:
@@ -74,11 +113,26 @@ def test_claims_are_paired_with_verdicts_and_seed_counts(result):
     assert {c["direction"] for c in claims if "interactions" in c["metric"]} == {-1}
 
 
+def test_the_killed_run_lost_only_what_was_in_flight(result):
+    """What the killed process had finished (the DT-SLAM batch's checkpoint, any Ideal PPO
+    batch cached) was reused as it was, not computed again: the same files on disk."""
+    data, _, finished = result
+    assert finished  # at least the DT-SLAM checkpoint
+    for path, inode in finished.items():
+        assert path.stat().st_ino == inode, f"{path.name} was written again"
+    for path in finished:
+        if path.suffix == ".json":  # an Ideal PPO batch: its cost is the killed process's
+            cached = json.loads(path.read_text())["result"]
+            assert cached["wall_s"] in [v for k, v in data["wall_s_by_part"].items()]
+
+
 def test_a_second_run_resumes_from_the_cache(result, capsys):
     """Every part is cached: the rerun trains nothing and gives the same numbers."""
-    data, out = result
-    assert cli.main(["reproduce", "convergence", "--quick", "--seeds", "2", "--out", str(out)]) == 0
-    again = json.loads((out / "convergence-quick-2" / "convergence.json").read_text())
+    data, out, _ = result
+    before = set(out.glob("convergence-quick*"))
+    assert cli.main([*ARGV, "--out", str(out)]) == 0
+    (folder,) = set(out.glob("convergence-quick*")) - before
+    again = json.loads((folder / "convergence.json").read_text())
     for m in METHODS:
         assert again["methods"][m]["per_seed"] == data["methods"][m]["per_seed"]
     assert again["wall_s_by_part"]["dt-slam"] == data["wall_s_by_part"]["dt-slam"]

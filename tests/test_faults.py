@@ -2,8 +2,8 @@
 
 Two levels. The checkpoint writer itself is killed (SIGKILL) at 20 random instants while it
 saves round after round: every time, what is on disk loads as ONE round, arrays and metadata
-alike. Then a real ``jaxdt train`` is killed in the middle of a save and resumed: its finished
-run equals the uninterrupted one.
+alike. Then a real ``jaxdt train`` is killed at 20 instants over its saves and resumed after
+each: its finished run equals the uninterrupted one.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -91,61 +92,102 @@ def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
     assert last_done >= 20  # the kills fell across many saves, not one
 
 
-# a table: one row per line reads better than one item per line
+# a table: one row per line reads better than one item per line. Many rounds, each a fraction
+# of a second: the kills fall over many saves and the rounds between them
 TINY = [
-    "rounds=3", "deploy_slots=10", "twin_timesteps=800", "gp_steps=3", "grid_size=8", "buffer_capacity=64",
+    "rounds=60", "deploy_slots=10", "twin_timesteps=800", "gp_steps=3", "grid_size=8", "buffer_capacity=64",
     "motion_capacity=16", "ppo.num_envs=16", "ppo.num_steps=50", "ppo.num_minibatches=2", "ppo.num_epochs=1",
     "ppo.hidden_sizes=[16]", "scenario.num_gus=4", "scenario.num_uavs=2", "scenario.episode_length=20",
 ]  # fmt: skip
+KILLS = 20
 
 
-def _train(out, name, *extra):
+def _train(out, name, xla_cache, *extra):
     args = sum([["--set", s] for s in TINY], [])
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": "", "PYTHONUNBUFFERED": "1"}
-    cmd = [
-        sys.executable,
-        "-m",
-        "jaxdt",
-        "train",
-        *args,
-        "--seeds",
-        "2",
-        "--out",
-        str(out),
-        "--name",
-        name,
-        *extra,
-    ]
+    env = {
+        **os.environ,
+        "JAX_PLATFORMS": "cpu",
+        "XLA_FLAGS": "",
+        "PYTHONUNBUFFERED": "1",
+        # every restart loads the programs the first process compiled: a kill costs a restart,
+        # not a compile
+        "JAX_COMPILATION_CACHE_DIR": str(xla_cache),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.1",
+    }
+    cmd = [sys.executable, "-m", "jaxdt", "train", *args, "--seeds", "2", "--out", str(out)]
     return subprocess.Popen(
-        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        [*cmd, "--name", name, *extra],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
 
 
+def _temporaries(state) -> set[str]:
+    return {p.name for p in state.glob(".round-*.tmp")} if state.is_dir() else set()
+
+
 @pytest.mark.slow
-def test_train_killed_inside_a_save_resumes_to_the_uninterrupted_run(tmp_path):
-    ref = _train(tmp_path, "ref")
-    run = _train(tmp_path, "killed")
-    state = tmp_path / "killed" / "state"
-    deadline = time.monotonic() + 600
-    # kill as soon as the second round's save has begun (its temporary directory exists)
-    while not list(state.glob(".round-00001.*.tmp")):
-        assert run.poll() is None, run.stdout.read()[-3000:]
-        assert time.monotonic() < deadline, "the second round's save never began"
-        time.sleep(0.01)
-    run.send_signal(signal.SIGKILL)
-    run.wait(30)
-    assert slam_state.latest_round(state) in (0, 1)
-    again = _train(tmp_path, "unused", "--resume", str(tmp_path / "killed"))
-    out_again = again.communicate(timeout=600)[0]
-    assert again.returncode == 0, out_again[-3000:]
-    assert "resumed after round" in out_again
+@pytest.mark.timeout(1200)
+def test_train_killed_at_20_instants_resumes_to_the_uninterrupted_run(tmp_path):
+    """One ``jaxdt train --seeds 2`` SIGKILLed 20 times and resumed after each kill. Every kill
+    waits for a save that its process begins, then strikes at once (inside that save) or after a
+    random delay (later in the save, or in the rounds after it). Each resume must continue from
+    the newest complete round; the finished run must equal the uninterrupted one."""
+    xla = tmp_path / "xla"
+    ref = _train(tmp_path, "ref", xla)
     out_ref = ref.communicate(timeout=600)[0]
     assert ref.returncode == 0, out_ref[-3000:]
+    rng = random.Random(0)
+    folder, state = tmp_path / "killed", tmp_path / "killed" / "state"
+    # killed inside its first save: nothing to resume, said in one line; the run starts again
+    proc, deadline = _train(tmp_path, "killed", xla), time.monotonic() + 300
+    while not _temporaries(state):
+        assert proc.poll() is None and time.monotonic() < deadline, "no first save"
+        time.sleep(0.001)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    proc.stdout.close()
+    assert slam_state.latest_round(state) is None
+    nothing = _train(tmp_path, "unused", xla, "--resume", str(folder))
+    said = nothing.communicate(timeout=120)[0].strip()
+    assert nothing.returncode == 2 and "not a resumable run folder" in said, said
+    assert len(said.splitlines()) == 1 and "Traceback" not in said, said
+    shutil.rmtree(folder)
+    proc, kills = _train(tmp_path, "killed", xla), []
+    for i in range(KILLS):
+        before, on_disk = _temporaries(state), slam_state.latest_round(state)
+        deadline = time.monotonic() + 300
+        # this process has begun a save, and a complete round is already on disk
+        while on_disk is None or not (_temporaries(state) - before):
+            on_disk = slam_state.latest_round(state) if on_disk is None else on_disk
+            if proc.poll() is not None:
+                pytest.fail(f"kill {i}: the run ended before a save\n{proc.stdout.read()[-3000:]}")
+            assert time.monotonic() < deadline, f"kill {i}: no save began"
+            time.sleep(0.001)
+        delay = 0.0 if i % 2 == 0 else rng.uniform(0.0, 0.25)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+        proc.stdout.close()
+        after = slam_state.latest_round(state)
+        inside = bool(_temporaries(state) - before)  # a save was cut before its rename
+        kills.append((delay, on_disk, after, inside))
+        # the newest complete round stands: never older than before, never missing
+        assert after is not None and (on_disk is None or after >= on_disk), kills
+        proc = _train(tmp_path, "unused", xla, "--resume", str(folder))
+    out = proc.communicate(timeout=600)[0]
+    assert proc.returncode == 0, out[-3000:]
+    assert f"resumed after round {kills[-1][2] + 1}/60" in out, out[-3000:]
+    # the kills fell inside saves and over many rounds, not at one place
+    assert sum(k[3] for k in kills) >= KILLS // 4, kills
+    assert len({k[2] for k in kills}) >= KILLS // 4, kills
     a = json.loads((tmp_path / "ref" / "metrics.json").read_text())
-    b = json.loads((tmp_path / "killed" / "metrics.json").read_text())
+    b = json.loads((folder / "metrics.json").read_text())
     assert len(a["runs"]) == len(b["runs"]) == 2
     for ra, rb in zip(a["runs"], b["runs"], strict=True):
-        assert ra["interactions"] == rb["interactions"]
+        assert ra["interactions"] == rb["interactions"] and len(ra["interactions"]) == 60
         for k in ("secure_throughput", "samples", "channel_error_db", "twin_return"):
             np.testing.assert_allclose(rb[k], ra[k], rtol=1e-5, atol=1e-6, err_msg=k)
     assert not (tmp_path / "unused").exists()

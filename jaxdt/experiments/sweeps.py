@@ -81,7 +81,9 @@ def ideal_sweep(
 
     def compute():
         mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
-        res = sweep.run(scfg, mesh=mesh, log=cfg.log)
+        # chunk by chunk (a value's seeds each), cached: a killed sweep keeps its finished chunks
+        chunks = None if cache_dir is None else pathlib.Path(cache_dir) / "sweep"
+        res = sweep.run(scfg, mesh=mesh, log=cfg.log, cache_dir=chunks)
         return {
             "deployed": res["deployed"],
             **{k: res[k] for k in ("compile_s", "run_s", "env_steps")},
@@ -107,7 +109,8 @@ def jamming_power(name: str, out, quick: bool, seeds: int):
     )
     folder = common.experiment_dir(out, name, quick)
     mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
-    res = sweep.run(cfg, mesh=mesh)
+    # a value's seeds per chunk, cached under OUT/.cache: a killed reproduction keeps them
+    res = sweep.run(cfg, mesh=mesh, cache_dir=pathlib.Path(out) / ".cache" / "sweep")
     metrics = ("throughput", "eavesdropped", "secure_throughput")
     lines = {}
     for scheme in schemes:
