@@ -178,6 +178,7 @@ def test_train_killed_at_20_instants_resumes_to_the_uninterrupted_run(tmp_path):
         assert after is not None and (on_disk is None or after >= on_disk), kills
         proc = _train(tmp_path, "unused", xla, "--resume", str(folder))
     out = proc.communicate(timeout=600)[0]
+    print("kills (delay s, round on disk before, after, inside a save):", kills)  # pytest -s
     assert proc.returncode == 0, out[-3000:]
     assert f"resumed after round {kills[-1][2] + 1}/60" in out, out[-3000:]
     # the kills fell inside saves and over many rounds, not at one place
