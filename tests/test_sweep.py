@@ -358,14 +358,13 @@ def test_a_rerun_trains_only_the_missing_or_broken_chunks(chunked, tmp_path, cap
 
 # a sweep of 4 chunks, each long enough (about a second) for the kill to land mid-sweep, and its
 # spelling on the command line
-KILL_SWEEP = dict(
-    grid={"num_gus": [4, 6]},
-    seeds=2,
-    chunk_runs=1,
-    total_timesteps=25 * 32 * 20,
-    scenario=TINY_SCENARIO,
-    ppo={"num_envs": 32, "num_steps": 20, "num_minibatches": 2, "hidden_sizes": [16, 16]},
-)
+KILL_SWEEP = {
+    **TINY,
+    "deploy_slots": 0,
+    "chunk_runs": 1,
+    "total_timesteps": 25 * 32 * 20,
+    "ppo": {**TINY["ppo"], "num_envs": 32},
+}
 KILL_ARGS = [
     "sweep", "--grid", "num_gus=4,6", "--seeds", "2", "--set", "chunk_runs=1", "--set", "total_timesteps=16000",
     "--set", "scenario.episode_length=20", "--set", "scenario.follower=static", "--set", "scenario.num_uavs=1",
