@@ -69,6 +69,8 @@ def test_render_is_deterministic_with_fixed_decimals(docs):
     assert table == report.render_readme(report.load(results))
     lines = table.splitlines()
     assert len(lines) == 2 + 4  # header, rule, two claims per file
+    assert lines[0].startswith("| run | claim |") and lines[2].startswith("| convergence |")
+    assert lines[4].startswith("| schemes |")
     assert "`0123456` |" in lines[2] and "`fedcba9-dirty` |" in lines[4]
     assert "dt-rppo − dt-ppo: +0.315 ± " in lines[2] and "(p < 0.001)" in lines[2]
     assert "| reproduced |" in lines[2] and "| contradicted |" in lines[4]

@@ -125,13 +125,16 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[str]]) -> list[str]:
 
 # --- rendering ----------------------------------------------------------------------------------
 def render_readme(results: list[tuple[str, dict]]) -> str:
-    """The README table: one row per claim of every result file, in file then claim order."""
+    """The README table: one row per claim of every result file, in file then claim order;
+    the first column names the run (experiment, preset and size), since two runs of one
+    experiment (say, the default and the paper's learning settings) make the same claims."""
     rows = []
-    for _, data in results:
+    for name, data in results:
         for c in data.get("claims", []):
             d = _decimals(data, c)
             rows.append(
                 [
+                    name,
                     c.get("claim", ""),
                     c.get("paper", ""),
                     f"{c.get('a', '')} − {c.get('b', '')}: {diff_cell(c, d)}",
@@ -140,7 +143,7 @@ def render_readme(results: list[tuple[str, dict]]) -> str:
                     f"`{short_commit(data)}`",
                 ]
             )
-    header = ["claim", "paper", "ours: paired difference ± 95% CI", "n", "verdict", "commit"]
+    header = ["run", "claim", "paper", "ours: paired difference ± 95% CI", "n", "verdict", "commit"]
     return "\n".join(_table(header, rows))
 
 
