@@ -42,10 +42,8 @@ run: install
 
 # Every test has a per-test timeout (pyproject); the whole suite is bounded too so a hang fails fast.
 # One worker per core (pytest-xdist), a test file per worker at a time: module fixtures are built once.
-# --no-loadscope-reorder keeps tests/conftest.py's order (long files first) instead of xdist's
-# (files with the most tests first).
 test: install-test
-	timeout 40m $(BIN)/python -m pytest -q --timeout=600 -n auto --dist loadfile --no-loadscope-reorder tests
+	timeout 40m $(BIN)/python -m pytest -q --timeout=600 -n auto --dist loadfile tests
 
 bench: install-bench
 	$(BIN)/python benchmarks/env_throughput.py

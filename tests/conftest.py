@@ -24,13 +24,12 @@ os.environ.setdefault(
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 # The long test files first, so that with one xdist worker per core (`make test`: --dist
-# loadfile, a file per worker at a time) the suite does not end on one long file alone. xdist
-# hands the first files out in turn (worker 1 gets the 1st and 3rd, worker 2 the 2nd and 4th):
-# the order pairs them to similar totals. Order only: every file still runs.
+# loadfile, a file per worker at a time) the suite does not end on one long file alone. Order
+# only: every file still runs.
 _LONG_FIRST = (
-    "test_faults.py",
     "test_notebooks.py",
     "test_distributed.py",
+    "test_faults.py",
     "test_convergence.py",
     "test_stackelberg.py",
     "test_slam.py",

@@ -132,8 +132,9 @@ def _temporaries(state) -> set[str]:
 @pytest.mark.timeout(1200)
 def test_train_killed_at_20_instants_resumes_to_the_uninterrupted_run(tmp_path):
     """One ``jaxdt train --seeds 2`` SIGKILLed 20 times and resumed after each kill. Every kill
-    waits for a save that its process begins, then strikes at once (inside that save) or after a
-    random delay (later in the save, or in the rounds after it). Each resume must continue from
+    waits for a save that its process begins, then strikes at once (inside that save) or, once
+    that save is complete, after a random delay (between saves or inside a later one; however
+    loaded the machine, every second kill lets the run advance). Each resume must continue from
     the newest complete round; the finished run must equal the uninterrupted one."""
     xla = tmp_path / "xla"
     ref = _train(tmp_path, "ref", xla)
@@ -166,7 +167,12 @@ def test_train_killed_at_20_instants_resumes_to_the_uninterrupted_run(tmp_path):
                 pytest.fail(f"kill {i}: the run ended before a save\n{proc.stdout.read()[-3000:]}")
             assert time.monotonic() < deadline, f"kill {i}: no save began"
             time.sleep(0.001)
-        delay = 0.0 if i % 2 == 0 else rng.uniform(0.0, 0.25)
+        delay = 0.0
+        if i % 2:  # after this save: between saves or in a later one, wherever the delay ends
+            while slam_state.latest_round(state) == on_disk and proc.poll() is None:
+                assert time.monotonic() < deadline, f"kill {i}: the save never completed"
+                time.sleep(0.001)
+            delay = rng.uniform(0.0, 0.25)
         time.sleep(delay)
         proc.send_signal(signal.SIGKILL)
         proc.wait(30)
