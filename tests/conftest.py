@@ -23,9 +23,9 @@ os.environ.setdefault(
 )
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
-# The long test files first, so that with one xdist worker per core (`make test`: --dist
-# loadfile, a file per worker at a time) the suite does not end on one long file alone. Order
-# only: every file still runs.
+# The long test files first: a serial run (`pytest tests`) follows this order. Under xdist
+# (`make test`: --dist loadfile) files are handed out by their number of tests, most first, and
+# this order breaks the ties. Order only: every file still runs.
 _LONG_FIRST = (
     "test_notebooks.py",
     "test_distributed.py",
