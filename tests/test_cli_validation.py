@@ -229,8 +229,8 @@ def test_config_file_sections_are_checked(out_dir, tmp_path, body, needle):
     assert_one_line_exit_2(["train", "--out", str(out_dir), "--config", str(path)], out_dir, needle)
 
 
-@pytest.mark.skipif(jax.device_count() < 2, reason="needs a 2-device mesh (tests/conftest.py)")
 def test_batch_that_does_not_split_over_the_devices(out_dir):
+    assert jax.device_count() >= 2, "tests/conftest.py gives every test session a 2-device mesh"
     argv = [
         "train",
         "--out",

@@ -155,13 +155,10 @@ def test_stamp():
     json.dumps(out)
 
 
-@pytest.mark.skipif(
-    not any(report.RESULTS_DIR.glob("*.json")),
-    reason="docs/results/ holds no result JSON yet: the committed tables are still hand-written",
-)
 def test_committed_tables_agree_with_their_json():
     """README.md and docs/RESULTS.md as committed: every table is what docs/results/*.json
     renders (a hand-edited number, or a JSON copied in without ``jaxdt report``, fails here)."""
+    assert any(report.RESULTS_DIR.glob("*.json")), "docs/results/ must hold the result JSON"
     assert report.check() == []
 
 
