@@ -52,6 +52,13 @@ def model_fingerprint() -> str:
     return h.hexdigest()[:16]
 
 
+def cache_key(what: Any, fingerprint: str | None = None) -> str:
+    """A cache entry's name: sha256 of ``repr(what)`` under the model code's fingerprint (this
+    process's unless given), so an entry is never reused after the model changed."""
+    fp = model_fingerprint() if fingerprint is None else fingerprint
+    return hashlib.sha256(f"{fp}|{what!r}".encode()).hexdigest()[:24]
+
+
 def _git(*args: str, cwd: pathlib.Path = ROOT) -> str | None:
     """``git args`` in ``cwd`` -> stripped stdout, or None when git is missing or fails."""
     try:

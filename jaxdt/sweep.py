@@ -23,7 +23,6 @@ shape-fixing fields (the follower kind, ...) cannot be swept in one compile: run
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import io
 import itertools
 import math
@@ -221,10 +220,10 @@ def _cache_folder(cfg: SweepConfig, cache_dir, width: int, devices: int) -> path
     whole config, the chunk width and device count that shape the program, the backend, the
     library versions and the model code's fingerprint)."""
     what = (
-        f"{provenance.model_fingerprint()}|{sorted(provenance.versions().items())}|"
-        f"{jax.default_backend()}|{cfg!r}|devices={devices}|chunk_width={width}"
+        f"{sorted(provenance.versions().items())}|{jax.default_backend()}|{cfg!r}|"
+        f"devices={devices}|chunk_width={width}"
     )
-    folder = pathlib.Path(cache_dir) / f"sweep-{hashlib.sha256(what.encode()).hexdigest()[:24]}"
+    folder = pathlib.Path(cache_dir) / f"sweep-{provenance.cache_key(what)}"
     folder.mkdir(parents=True, exist_ok=True)
     if not (folder / "config.txt").is_file():  # for a person browsing the cache
         runs_io.write_text_atomic(folder / "config.txt", what + "\n")
@@ -352,9 +351,8 @@ def run(cfg: SweepConfig, mesh=None, log: bool = True, cache_dir=None) -> dict[s
         done = {"runs": chunk_runs(c)}
         done |= {f"metric_{m}": np.asarray(metrics[m])[:valid] for m in names}
         if deploy is not None:
-            keys_dep = jax.vmap(lambda k: jax.random.fold_in(k, 1))(
-                keys
-            )  # a key training never used
+            # a key training never used
+            keys_dep = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
             deployed = parallel.to_host(
                 deploy(keys_dep, out["train_state"].params["actor"], batch_params)
             )

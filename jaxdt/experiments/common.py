@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import pathlib
 from collections.abc import Callable
@@ -62,7 +61,7 @@ model_fingerprint()  # fixed at import, alongside the model code this process ru
 
 def cache_key(what: Any) -> str:
     """The cache entry's name: ``repr(what)`` under this process's model code."""
-    return hashlib.sha256(f"{model_fingerprint()}|{what!r}".encode()).hexdigest()[:24]
+    return provenance.cache_key(what, model_fingerprint())
 
 
 def cached(
