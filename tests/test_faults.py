@@ -92,6 +92,22 @@ def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
     assert last_done >= 20  # the kills fell across many saves, not one
 
 
+def test_a_round_whose_deletion_was_killed_is_cleaned_up_by_the_next_save(tmp_path):
+    """rmtree is not atomic: a kill while pruning can leave a round folder without its meta.json.
+    Such a folder is not a checkpoint (load skips it) and the next save removes it."""
+    folder = tmp_path / "state"
+    state = _like()
+    for r in range(3):
+        slam_state.save(folder, r, state, {"history": {}})
+    (folder / "round-00001" / "meta.json").unlink()  # round 1's deletion, killed half-way
+    (folder / ".round-00000.123.del.tmp").mkdir()  # a deletion killed after its rename
+    assert slam_state.latest_round(folder) == 2
+    slam_state.save(folder, 3, state, {"history": {}})
+    assert sorted(p.name for p in folder.iterdir()) == ["round-00002", "round-00003"]
+    _, meta = slam_state.load(folder, _like())
+    assert meta["round"] == 3
+
+
 # a table: one row per line reads better than one item per line. Many rounds, each a fraction
 # of a second: the kills fall over many saves and the rounds between them
 TINY = [

@@ -16,6 +16,7 @@ import pathlib
 import re
 import shutil
 import tempfile
+import time
 from typing import Any
 
 import jax
@@ -92,6 +93,14 @@ def warm_from_json(w: dict | None):
     )
 
 
+def _discard(path: pathlib.Path) -> None:
+    """Delete a round folder by renaming it to a temporary first: rmtree is not atomic, and a kill
+    in the middle of it must leave a name the next save cleans up, not a half-deleted round."""
+    trash = path.with_name(f".{path.name}.{os.getpid()}.{time.monotonic_ns()}.del.tmp")
+    os.rename(path, trash)
+    shutil.rmtree(trash, ignore_errors=True)
+
+
 def save(folder, round_index: int, state: SlamState, meta: dict) -> pathlib.Path:
     """Write round ``round_index``'s checkpoint atomically; drop all but the newest ``KEEP``.
 
@@ -107,13 +116,15 @@ def save(folder, round_index: int, state: SlamState, meta: dict) -> pathlib.Path
         f.flush()
         os.fsync(f.fileno())
     if final.exists():  # a rerun of a round that was already saved: replace it whole
-        shutil.rmtree(final)
-    os.rename(
-        tmp, final
-    )  # the commit point: before it the old checkpoint stands, after it this one
-    for r in _rounds(folder)[:-KEEP]:
-        shutil.rmtree(folder / f"round-{r:05d}", ignore_errors=True)
-    for stray in folder.glob(".round-*.tmp"):  # temporaries of killed saves
+        _discard(final)
+    # the commit point: before it the old checkpoint stands, after it this one
+    os.rename(tmp, final)
+    keep = set(_rounds(folder)[-KEEP:])
+    for p in list(folder.iterdir()):  # rounds beyond KEEP, and any a killed deletion left half-gone
+        m = _ROUND.match(p.name)
+        if m and int(m.group(1)) < round_index and int(m.group(1)) not in keep:
+            _discard(p)
+    for stray in folder.glob(".round-*.tmp"):  # temporaries of killed saves and deletions
         shutil.rmtree(stray, ignore_errors=True)
     return final
 
