@@ -25,23 +25,18 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import math
 import pathlib
 import time
 
-import jax.numpy as jnp
 import numpy as np
 
-import jaxdt
 from jaxdt import evaluation, provenance, runs, slam, stats
+from jaxdt.experiments import claims as claims_lib
 from jaxdt.experiments import common, metrics, plots
-from jaxdt.slam.algorithm import _stack, scenario_configs
 
 LONG = 100  # sweeps.py: its long Ideal PPO run, this many times the DT methods' real budget
-SIZES = ("quick", "medium", "full")
-# held-out evaluation per size: (episodes, slots per episode; None = the env's T)
-EVAL = {"quick": (4, 20), "medium": (64, None), "full": (64, None)}
-MIN_SEEDS = 16  # the issue's floor for headline claims: seeds_needed never reports fewer
+SIZES, EVAL, MIN_SEEDS = claims_lib.SIZES, claims_lib.EVAL, claims_lib.MIN_SEEDS
+claim, worlds, tag = claims_lib.claim, claims_lib.worlds, claims_lib.tag
 METHODS = ("dt-ppo", "dt-rppo", "ideal-ppo", "ideal-ppo-equal-compute")
 COLORS = {**plots.COLORS, "ideal-ppo-equal-compute": "tab:olive"}
 
@@ -52,9 +47,7 @@ def base_config(
     """The DT-SLAM run of each size. full: 10 rounds x 100 slots, 100k twin steps per round;
     medium: 5 rounds x 100 slots, 30k twin steps per round (what 16 seeds afford on 2 cores); quick:
     CI-sized, one round (a smaller learner too). ``size`` wins over ``quick``."""
-    size = size or ("quick" if quick else "full")
-    if size not in SIZES:
-        raise ValueError(f"size={size!r}: one of {list(SIZES)}")
+    size = claims_lib.check_size(size or ("quick" if quick else "full"))
     if size == "quick":
         return slam.SlamConfig(
             rounds=1,
@@ -71,39 +64,13 @@ def base_config(
     return slam.SlamConfig(rounds=10, deploy_slots=100, twin_timesteps=100_000, preset=preset)
 
 
-def tag(name: str, preset: str, size: str) -> str:
-    """The run's folder and cache name: convergence[-paper][-quick|-medium]."""
-    return name + ("-paper" if preset == "paper" else "") + ("" if size == "full" else f"-{size}")
-
-
-def worlds(seeds) -> list[dict]:
-    """Seed s's scenario overrides: its own world (GU layout, shadowing, traffic)."""
-    return [{"world_seed": int(s)} for s in seeds]
-
-
 def evaluate(cfg: slam.SlamConfig, pcfg, observation: str, actor, seeds, size: str) -> dict:
-    """Held-out evaluation of runs with per-run ``seeds`` [S] (repeats allowed: a seed's methods).
-
-    actor: actor parameters with a leading run axis [S, ...]; observation: "partial" (DT methods)
-    or "ideal" (Ideal PPO). Run i meets the world of ``seeds[i]`` and the E episodes of
-    ``heldout_key(seeds[i])``. -> ``evaluation.evaluate_batch``'s dict (per-run values [S])."""
-    episodes, length = EVAL[size]
-    env, _ = jaxdt.make("SecureUAV-v0", **{**cfg.scenario, "observation": observation})
-    scen = scenario_configs(env, cfg, worlds(seeds), len(seeds), {"observation": observation})
-    params = _stack([env.make_params(c) for c in scen])
-    keys = jnp.stack([evaluation.heldout_key(int(s)) for s in seeds])
-    acts = evaluation.acts_for(env, env.default_params, pcfg)
-    return evaluation.evaluate_batch(
-        env, params, acts, actor, keys, episodes=episodes, episode_length=length, params_axis=0
-    )
+    """``claims.evaluate``: the held-out evaluation of runs with per-run ``seeds``."""
+    return claims_lib.evaluate(cfg, pcfg, observation, actor, seeds, size)
 
 
 def _values(ev: dict) -> dict:
-    """Per-run secure throughput of an evaluation: {"greedy": [S], "sampled": [S]} as lists."""
-    return {
-        m: np.asarray(ev[m]["secure_throughput"]["values"], float).tolist()
-        for m in evaluation.MODES
-    }
+    return claims_lib.values(ev, "secure_throughput")
 
 
 def ideal_config(cfg: slam.SlamConfig, budget: str) -> slam.SlamConfig:
@@ -141,84 +108,6 @@ def _ideal(cfg: slam.SlamConfig, seeds: int, budget: str, size: str, cache) -> d
         }
 
     return common.cached(cache, what, compute)
-
-
-def _mean_ci(values) -> dict:
-    v = np.asarray(values, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return {"mean": None, "ci95": None, "n": 0}
-    mean, half = stats.mean_ci(v)
-    return {"mean": float(mean), "ci95": float(half), "n": int(v.size)}
-
-
-def _seeds_needed(sd: float, effect: float | None) -> int | None:
-    """Seeds a paired t-test (alpha 0.05, power 0.8) needs for ``effect`` at the observed sd,
-    never fewer than MIN_SEEDS; None when the pilot cannot say (n < 2, no effect)."""
-    if effect is None or not math.isfinite(sd) or not math.isfinite(effect) or effect == 0:
-        return None
-    try:
-        return stats.seeds_needed(sd, effect, minimum=MIN_SEEDS, maximum=100_000)
-    except ValueError:  # more than the maximum
-        return None
-
-
-def _paired(a_vals, b_vals, **kwargs) -> dict:
-    """``stats.paired``; where its min_detectable_effect fails (scipy's noncentral t returns nan
-    at 1 degree of freedom for the large noncentrality that power 0.8 needs with 2 seeds), the
-    claim is kept with ``min_detectable_effect: None`` instead of losing the whole run."""
-    try:
-        return stats.paired(a_vals, b_vals, **kwargs)
-    except ValueError:
-        mde = stats.min_detectable_effect
-        stats.min_detectable_effect = lambda *a, **k: None
-        try:
-            return stats.paired(a_vals, b_vals, **kwargs)
-        finally:
-            stats.min_detectable_effect = mde
-
-
-def claim(
-    a_vals,
-    b_vals,
-    *,
-    text: str,
-    paper: str,
-    a: str,
-    b: str,
-    metric: str,
-    direction: int,
-    paper_fraction: float | None = None,
-) -> dict:
-    """``stats.paired`` on per-seed values a [S], b [S] (seeds where either is not finite are
-    dropped, and ``n`` says how many remain), with the paper's statement and the seeds needed.
-
-    paper_fraction: the paper's effect relative to b (+0.086 for "+8.6%", -0.12 for "12% fewer");
-    seeds_needed then detects that effect at the observed paired sd. Claims the paper states
-    without a size (orderings) use the observed difference instead; ``seeds_needed_basis`` says
-    which."""
-    a_vals, b_vals = np.asarray(a_vals, float), np.asarray(b_vals, float)
-    keep = np.isfinite(a_vals) & np.isfinite(b_vals)
-    a_vals, b_vals = a_vals[keep], b_vals[keep]
-    out = _paired(
-        a_vals, b_vals, claim=text, metric=metric, a_name=a, b_name=b, direction=direction
-    )
-    sd = stats.paired_sd(a_vals, b_vals)
-    if paper_fraction is not None and b_vals.size:
-        effect = stats.relative_effect(paper_fraction, b_vals)
-        basis = f"the paper's effect, {paper_fraction:+.1%} of {b}"
-    else:
-        effect = out["diff_mean"] if a_vals.size else None
-        basis = "the observed difference (the paper gives no size)"
-    return {
-        **out,
-        "paper": paper,
-        "direction": direction,
-        "paired_sd": sd if math.isfinite(sd) else None,
-        "effect_for_seeds_needed": effect,
-        "seeds_needed_basis": basis,
-        "seeds_needed": _seeds_needed(sd, effect),
-    }
 
 
 def claims(methods: dict) -> list[dict]:
@@ -294,11 +183,11 @@ def _training(histories: list[dict]) -> dict:
     return {
         "label": "training deployments (not held-out)",
         "final_secure_throughput": {
-            **_mean_ci([x["final_secure_throughput"] for x in s]),
+            **claims_lib.mean_ci_n([x["final_secure_throughput"] for x in s]),
             "values": [x["final_secure_throughput"] for x in s],
         },
         "interactions_to_95pct": {
-            **_mean_ci([x["interactions_to_95pct"] for x in s]),
+            **claims_lib.mean_ci_n([x["interactions_to_95pct"] for x in s]),
             "values": [x["interactions_to_95pct"] for x in s],
         },
         "real_interactions": int(histories[0]["interactions"][-1]),
@@ -336,8 +225,7 @@ def run(
         idx = [i for i, x in enumerate(dt.methods) if x == m]
         histories[m] = [dt[i].history for i in idx]
         per = {mode: [vals[mode][i] for i in idx] for mode in vals}
-        gap = np.asarray(per["greedy"]) - np.asarray(per["sampled"])
-        summ = {mode: _ci(per[mode]) for mode in per} | {"gap": _ci(gap)}
+        summ = claims_lib.eval_entry(per)
         methods[m] = {
             "eval": summ,
             "per_seed": {"seeds": [dt.seeds[i] for i in idx], **per},
@@ -391,18 +279,8 @@ def run(
     result = provenance.stamp(result, config, seeds, wall)
     common.save(folder, "convergence", result)
     _curves(folder, base, histories, methods)
-    for c in result["claims"]:
-        ci = "n/a" if c["diff_ci95"] is None else f"{c['diff_ci95']:.3f}"
-        print(
-            f"  {c['claim']}: {c['a']} - {c['b']} = {c['diff_mean']:+.3f} ± {ci} (n={c['n']}) "
-            f"-> {c['verdict']}; seeds needed {c['seeds_needed']}"
-        )
+    claims_lib.print_claims(result)
     return folder
-
-
-def _ci(values) -> dict:
-    mean, half = stats.mean_ci(np.asarray(values, float))
-    return {"mean": float(mean), "ci95": float(half)}
 
 
 def _curves(folder: pathlib.Path, base: slam.SlamConfig, histories: dict, methods: dict) -> None:

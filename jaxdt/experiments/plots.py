@@ -53,8 +53,9 @@ def save(fig: Figure, path: pathlib.Path, dpi: int = 110) -> pathlib.Path:
 def band(ax, x, mean, half, label, color=None):
     """A mean line with a shaded +-half band; x, mean, half: [N]."""
     x, mean, half = map(np.asarray, (x, mean, half))
-    ax.plot(x, mean, label=label, color=color)
-    ax.fill_between(x, mean - half, mean + half, alpha=0.2, color=color)
+    (line,) = ax.plot(x, mean, label=label, color=color)
+    # the line's colour: with color=None the band would take the next colour of the cycle
+    ax.fill_between(x, mean - half, mean + half, alpha=0.2, color=line.get_color())
 
 
 def lines_figure(
