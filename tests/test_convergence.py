@@ -9,6 +9,7 @@ claims' verdicts and the finiteness of every evaluation number are what is check
 import json
 import math
 import os
+import pathlib
 import random
 import signal
 import subprocess
@@ -180,3 +181,25 @@ def test_train_takes_a_preset():
     assert args.preset == "paper"
     assert cli.build_parser().parse_args(["train"]).preset is None
     assert cli.main(["train", "--preset", "table1"]) == 2
+
+
+def test_the_reproduce_notebook_shows_this_run(result, monkeypatch):
+    """The reproduce notebook, top to bottom, on the saved run of this module (a user's path:
+    a run exists, the notebook shows its figure, evaluation and verdicts); it starts no run."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    data, out, _ = result
+    monkeypatch.setenv("JAXDT_TINY", "1")
+    monkeypatch.setenv("JAXDT_OUT", str(out))
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    before = sorted(p.name for p in out.iterdir())
+    notebooks = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
+    nb = nbformat.read(notebooks / "reproduce.ipynb", as_version=4)
+    NotebookClient(nb, timeout=600, kernel_name="python3").execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert any("image/png" in o.get("data", {}) for o in outputs), "no figure shown"
+    text = "".join(o.get("text", "") for o in outputs)
+    assert all(c["claim"] in text for c in data["claims"]), "verdicts not shown"
+    assert sorted(p.name for p in out.iterdir()) == before  # nothing new was run

@@ -21,7 +21,9 @@ def test_notebook_forces_no_backend(name):
     assert not [s for s in sources if "matplotlib.use(" in s or "%matplotlib agg" in s.lower()]
 
 
-@pytest.mark.parametrize("name", NAMES)
+# reproduce runs in tests/test_convergence.py on that module's saved run (it would otherwise
+# train the same CI-sized convergence run a second time)
+@pytest.mark.parametrize("name", [n for n in NAMES if n != "reproduce"])
 def test_notebook_executes(name, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXDT_TINY", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")  # the kernel inherits it: no display here
