@@ -248,3 +248,28 @@ def test_config_errors_name_the_field():
     with pytest.raises(ValueError, match="PPOConfig.gamma"):
         sg.StackelbergConfig(follower_ppo={"gamma": 2.0})
     assert dataclasses.replace(TINY, phases=1).phases == 1
+
+
+def test_phase_gains_and_the_figure_from_real_runs(alternating, tmp_path):
+    """The summary's per-phase gains: each phase's side, its reward against the opponent it
+    faces before the phase (the previous phase's evaluation) and after it, averaged over seeds;
+    the figure draws them."""
+    from jaxdt.experiments import stackelberg as exp
+
+    runs = [dict(r) for r in alternating[:SEEDS]]
+    for r in runs:
+        for k in ("leader_params", "follower_params", "config"):
+            r.pop(k, None)
+    summary = exp.summarise(runs)
+    gains = summary["phase_gains"]
+    assert [g["side"] for g in gains] == [p["side"] for p in runs[0]["phases"]]
+    for g in gains:
+        i, k = g["index"], f"{g['side']}_reward"
+        before = [(r["phases"][i - 1]["eval"] if i else r["initial_eval"])[k] for r in runs]
+        after = [r["phases"][i]["eval"][k] for r in runs]
+        assert g["before"] == pytest.approx(np.mean(before))
+        assert g["gain"]["mean"] == pytest.approx(np.mean(after) - np.mean(before), abs=1e-9)
+        assert math.isfinite(g["gain"]["ci95"])
+        assert g["relative_gain"]["mean"] == pytest.approx(g["gain"]["mean"] / abs(g["before"]))
+    exp.plot({"mode_switching": summary}, tmp_path / "s.png")
+    assert (tmp_path / "s.png").stat().st_size > 10_000

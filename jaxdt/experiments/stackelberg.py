@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from jaxdt import provenance
 from jaxdt.experiments import common, plots
 from jaxdt.rl import stackelberg as sg
 
@@ -33,8 +34,18 @@ QUICK_PPO = {
 }
 
 
-def base_config(quick: bool) -> sg.StackelbergConfig:
-    if quick:
+SIZES = ("quick", "full", "long")
+
+
+def base_config(quick: bool = False, size: str | None = None) -> sg.StackelbergConfig:
+    """full: the paper's scenario (30 GUs, 3 LE-UAVs, T = 100), 5 phases per side of 64k / 32k
+    env steps (leaders / EA-UAV); long: the same total budget split into 12 phases per side of
+    32k / 16k, so that how the gain of one more phase falls with the phases can be read off the
+    two; quick: CI-sized. ``size`` wins over ``quick``."""
+    size = size or ("quick" if quick else "full")
+    if size not in SIZES:
+        raise ValueError(f"size={size!r}: one of {list(SIZES)}")
+    if size == "quick":
         return sg.StackelbergConfig(
             scenario={"num_gus": 6, "num_uavs": 2, "episode_length": 20},
             phases=2,
@@ -45,7 +56,10 @@ def base_config(quick: bool) -> sg.StackelbergConfig:
             eval_envs=8,
             log=False,
         )
-    # the paper's scenario (30 GUs, 3 LE-UAVs, T = 100)
+    if size == "long":
+        return sg.StackelbergConfig(
+            phases=12, leader_timesteps=32_000, follower_timesteps=16_000, eval_envs=32
+        )
     return sg.StackelbergConfig(
         phases=5, leader_timesteps=64_000, follower_timesteps=32_000, eval_envs=32
     )
@@ -81,6 +95,29 @@ def summarise(runs: list[dict]) -> dict:
             row[k] = {"mean": float(mean), "ci95": float(half)}
         phases.append(row)
     initial = {k: float(np.mean([r["initial_eval"][k] for r in runs])) for k in CURVE_KEYS}
+    phase_gains = []
+    for i, p in enumerate(runs[0]["phases"]):
+        k = f"{p['side']}_reward"
+        # the side's reward against the opponent it now faces, before this phase trained it
+        # (the previous phase's evaluation: the opponent was just updated, this side not yet)
+        # and after; all evaluations use the same fixed rollouts, so the pair is paired
+        before = np.array(
+            [(r["phases"][i - 1]["eval"] if i else r["initial_eval"])[k] for r in runs]
+        )
+        after = np.array([r["phases"][i]["eval"][k] for r in runs])
+        mean, half = common.mean_ci(after - before)
+        scale = abs(float(before.mean())) or 1.0
+        phase_gains.append(
+            {
+                "index": i,
+                "side": p["side"],
+                "before": float(before.mean()),
+                "after": float(after.mean()),
+                "gain": {"mean": float(mean), "ci95": float(half)},
+                # relative to |mean before| (a ratio of means: per-seed ratios explode near 0)
+                "relative_gain": {"mean": float(mean) / scale, "ci95": float(half) / scale},
+            }
+        )
     equilibrium = {}
     for name in GAIN_KEYS:
         equilibrium[name] = {}
@@ -94,6 +131,7 @@ def summarise(runs: list[dict]) -> dict:
         "curves": curves,
         "phases": phases,
         "initial_eval": initial,
+        "phase_gains": phase_gains,
         "equilibrium": equilibrium,
         "seeds": len(runs),
         "train_seconds_per_seed": seconds,
@@ -119,7 +157,7 @@ def episode_smooth(values, phase, window: int) -> np.ndarray:
 
 def plot(results: dict, path, window: int = 1) -> None:
     names = list(results)
-    fig, axes = plots.plt.subplots(1, len(names) + 1, figsize=(5.5 * len(names) + 4.5, 4))
+    fig, axes = plots.plt.subplots(1, len(names) + 2, figsize=(5.5 * len(names) + 9.5, 4))
     for ax, name in zip(axes, names):
         r = results[name]
         c = r["curves"]
@@ -145,6 +183,28 @@ def plot(results: dict, path, window: int = 1) -> None:
             title=f"{name} (n={r['seeds']}; shaded: EA-UAV phases)",
         )
         ax.legend(fontsize=8)
+    ax = axes[-2]
+    for name in names:
+        for side, marker in (("leader", "o-"), ("follower", "s--")):
+            rows = [g for g in results[name]["phase_gains"] if g["side"] == side]
+            ax.errorbar(
+                [1 + g["index"] // 2 for g in rows],
+                [100 * g["relative_gain"]["mean"] for g in rows],
+                yerr=[100 * g["relative_gain"]["ci95"] for g in rows],
+                fmt=marker,
+                color=plots.COLORS.get(name),
+                capsize=2,
+                ms=4,
+                label=f"{name}: {'LE-UAVs' if side == 'leader' else 'EA-UAV'}",
+            )
+    ax.axhline(0, color="k", lw=0.8)
+    ax.axhspan(-5, 5, color="k", alpha=0.06, lw=0)
+    ax.set(
+        xlabel="phase of the side",
+        ylabel="gain of the phase (% of its reward before)",
+        title="gain of each best-response phase",
+    )
+    ax.legend(fontsize=7)
     ax = axes[-1]
     width = 0.8 / len(names)
     for i, name in enumerate(names):
@@ -168,10 +228,14 @@ def plot(results: dict, path, window: int = 1) -> None:
     plots.plt.close(fig)
 
 
-def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
-    seeds = seeds or (1 if quick else 5)
-    folder = common.experiment_dir(out, name, quick)
-    base = base_config(quick)
+def run(
+    name: str, out="runs", quick: bool = False, seeds: int | None = None, size: str | None = None
+):
+    size = size or ("quick" if quick else "full")
+    seeds = seeds or (1 if size == "quick" else 5)
+    tag = name + ("" if size == "full" else f"-{size}")
+    folder = common.experiment_dir(out, tag, False)
+    base = base_config(size=size)
     results, raw = {}, {}
     t0 = time.perf_counter()
     for scheme in schemes(quick):
@@ -183,17 +247,9 @@ def run(name: str, out="runs", quick: bool = False, seeds: int | None = None):
         results[scheme] = summarise(runs)
         raw[scheme] = runs
     wall = time.perf_counter() - t0
-    common.save(
-        folder,
-        name,
-        {
-            "config": dataclasses.asdict(base),
-            "seeds": seeds,
-            "wall_seconds": wall,
-            "results": results,
-            "runs": raw,
-        },
-    )
+    result = {"experiment": tag, "size": size, "results": results, "runs": raw}
+    result = provenance.stamp(result, {"size": size, **dataclasses.asdict(base)}, seeds, wall)
+    common.save(folder, name, result)
     with open(folder / f"{name}.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(
