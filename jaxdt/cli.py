@@ -6,7 +6,8 @@
     jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
     jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...] [--no-cache]
-    jaxdt reproduce NAME|all [--quick] [--seeds N] [--out runs] [--cached-only] [--preset paper]
+    jaxdt reproduce NAME|all [--quick | --size S] [--seeds N] [--out runs] [--cached-only]
+                   [--preset paper]
     jaxdt report [--check]                             # results tables from docs/results/*.json
     jaxdt bench NAME [--quick]
 
@@ -416,6 +417,21 @@ def cmd_reproduce(args) -> int:
             f"--preset {args.preset} works for {list(experiments.PRESETS)} only "
             "(the other experiments run the default learner)"
         )
+    if args.size is not None:
+        bad = [n for n in names if args.size not in experiments.SIZES.get(n, ())]
+        if bad and args.name == "all":  # all: the experiments that have the size take it
+            print(f"--size {args.size}: skipping {bad} (they have no such size)", flush=True)
+            names = [n for n in names if n not in bad]
+        elif bad:
+            sizes = experiments.SIZES.get(bad[0])
+            raise UsageError(
+                f"--size {args.size}: {bad[0]!r} takes "
+                + (f"one of {list(sizes)}" if sizes else "--quick only")
+            )
+        if args.quick and args.size != "quick":
+            raise UsageError(f"--quick and --size {args.size}: give one")
+        if args.cached_only:
+            raise UsageError("--cached-only and --size: num-gus has no named sizes")
     for n in names:
         folder = experiments.run(
             n,
@@ -424,6 +440,7 @@ def cmd_reproduce(args) -> int:
             seeds=args.seeds,
             cached_only=args.cached_only,
             preset=args.preset,
+            size=args.size,
         )
         print(f"[{n}] wrote {folder}", flush=True)
     return 0
@@ -549,6 +566,7 @@ def _reproduce_epilog() -> str:
             "examples:",
             "  jaxdt reproduce convergence --quick",
             "  jaxdt reproduce all --seeds 5 --out runs",
+            "  jaxdt reproduce schemes --size medium --seeds 16   # as docs/results was run",
         ]
     )
 
@@ -696,7 +714,15 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce", help="reproduce a figure of the paper (or all)", epilog_fn=_reproduce_epilog
     )
     r.add_argument("name", metavar="NAME", help="an experiment (listed below) or all")
-    r.add_argument("--quick", action="store_true", help="CI-sized run")
+    r.add_argument("--quick", action="store_true", help="CI-sized run (= --size quick)")
+    r.add_argument(
+        "--size",
+        choices=("quick", "medium", "full", "long"),
+        default=None,
+        help="a named size: convergence and the scheme figures take quick, medium (the size "
+        "docs/results was run at) or full; stackelberg quick, full or long (more, shorter "
+        "phases); default full",
+    )
     r.add_argument("--seeds", type=int, default=None)
     r.add_argument("--out", default="runs")
     r.add_argument(

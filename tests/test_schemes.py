@@ -104,3 +104,25 @@ def test_claim_verdicts_follow_the_paired_differences():
     assert {d["verdict"] for d in same} == {"ci includes 0"}
     apart = schemes.comparable(_ev(base, base + 1.0 + noise, base, base, base))
     assert {d["verdict"] for d in apart} == {"ci excludes 0"}
+
+
+def test_reproduce_takes_a_named_size(monkeypatch, capsys, tmp_path):
+    from jaxdt import cli
+    from jaxdt.experiments import stackelberg
+
+    seen = []
+    fake = lambda name, out, seeds, size, **kw: seen.append((name, size, kw)) or tmp_path  # noqa: E731
+    monkeypatch.setattr(schemes, "run", fake)
+    monkeypatch.setattr(stackelberg, "run", fake)
+    assert cli.main(["reproduce", "schemes", "--size", "medium", "--out", str(tmp_path)]) == 0
+    assert cli.main(["reproduce", "stackelberg", "--size", "long", "--out", str(tmp_path)]) == 0
+    assert seen == [("schemes", "medium", {}), ("stackelberg", "long", {})]
+    capsys.readouterr()
+    for argv in (
+        ["reproduce", "schemes", "--size", "long"],
+        ["reproduce", "num-gus", "--size", "medium"],
+        ["reproduce", "schemes", "--quick", "--size", "medium"],
+    ):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--size" in err[0] and "Traceback" not in err[0], err

@@ -28,6 +28,16 @@ CACHED = ("num-gus",)
 # experiments that take ``preset`` (SlamConfig.preset: "default" or "paper", Table I's learner)
 PRESETS = ("convergence",)
 
+# experiments that take a named ``size`` beyond --quick, and the sizes each has
+_DECIDED = ("quick", "medium", "full")  # claims.SIZES, without importing jax at CLI start
+SIZES = {
+    "convergence": _DECIDED,
+    "schemes": _DECIDED,
+    "uav-throughput": _DECIDED,
+    "trajectories": _DECIDED,
+    "stackelberg": ("quick", "full", "long"),
+}
+
 
 def run(
     name: str,
@@ -36,8 +46,24 @@ def run(
     seeds: int | None = None,
     cached_only: bool = False,
     preset: str = "default",
+    size: str | None = None,
 ) -> pathlib.Path:
     module = importlib.import_module(f"jaxdt.experiments.{_MODULES[name]}")
+    if size is not None:
+        if preset != "default" and name not in PRESETS:
+            raise ValueError(f"--preset {preset}: {name!r} runs the default learner only")
+        if size not in SIZES.get(name, ()):
+            raise ValueError(
+                f"--size {size}: {name!r} takes "
+                + (f"one of {list(SIZES[name])}" if name in SIZES else "--quick only")
+            )
+        if size == "quick":
+            quick, size = True, None
+        elif quick:
+            raise ValueError(f"--quick and --size {size}: give one")
+    if size is not None:
+        extra = {"preset": preset} if preset != "default" else {}
+        return module.run(name, out=out, seeds=seeds, size=size, **extra)
     if preset != "default":
         if name not in PRESETS:
             raise ValueError(
