@@ -40,6 +40,13 @@ def test_every_scheme_is_evaluated_held_out_and_paired(folders):
     # without a jammer no UAV-slot jams; under fixed jamming one UAV jams every slot
     assert data["methods"]["no_jamming"]["jamming_fraction_figure"] == 0.0
     assert data["methods"]["fixed_jamming"]["jamming_fraction_figure"] > 0.0
+    for mode in evaluation.MODES:
+        fixed = data["methods"]["fixed_jamming"]["jamming_per_uav"][mode]
+        assert fixed["per_uav_sorted"] == [1.0, 0.0, 0.0]  # one fixed jammer, every slot
+        assert fixed["uavs_jamming_per_slot"] == 1.0
+        assert data["methods"]["no_jamming"]["jamming_per_uav"][mode]["uavs_jamming_per_slot"] == 0
+        ms = np.asarray(data["methods"]["mode_switching"]["jamming_per_uav"][mode]["values"])
+        assert ms.shape == (2, 3) and ((ms >= 0) & (ms <= 1)).all()
 
 
 def test_claims_pair_mode_switching_with_each_other_scheme(folders):

@@ -89,11 +89,14 @@ def train_and_evaluate(base: slam.SlamConfig, seeds: int, size: str, cache_dir=N
         base, base.twin_learner(), "partial", actor, res.seeds, size, variants=res.variants
     )
     env, params = claims_lib.real_params(base, "partial", res.seeds, res.variants)
-    act = evaluation.acts_for(env, env.default_params, base.twin_learner())["sampled"]
+    acts = evaluation.acts_for(env, env.default_params, base.twin_learner())
     keys = jnp.stack([evaluation.heldout_key(int(s)) for s in res.seeds])
-    tr = rollout.deploy_traces_batch(env, params, act, actor, keys, SLOTS[size])
+    tr = rollout.deploy_traces_batch(env, params, acts["sampled"], actor, keys, SLOTS[size])
+    # who jams, per UAV, in both modes: the diagnostic of mode switching's mode head
+    greedy = rollout.deploy_traces_batch(env, params, acts["greedy"], actor, keys, SLOTS[size])
+    jam = {"greedy": greedy["jam"].mean(axis=1), "sampled": tr["jam"].mean(axis=1)}  # [R, Z]
     per_run = {m: claims_lib.values(ev, m) for m in METRICS}
-    out = {"seeds": seed_list, "eval": {}, "traces": {}}
+    out = {"seeds": seed_list, "eval": {}, "traces": {}, "jamming": {}}
     for s in SCHEMES:
         idx = [i for i in range(len(res)) if res.variants[i]["jam_scheme"] == s]
         assert [res.seeds[i] for i in idx] == seed_list  # variant-major, then seed: paired
@@ -102,11 +105,29 @@ def train_and_evaluate(base: slam.SlamConfig, seeds: int, size: str, cache_dir=N
             for m in METRICS
         }
         out["traces"][s] = [jax.tree.map(lambda a, i=i: a[i], tr) for i in idx]
+        out["jamming"][s] = {mode: jam[mode][idx] for mode in evaluation.MODES}
     out["wall_s"] = {
         "dt-slam": float(sum(np.sum(v) for v in res.timings.values())),
         "eval": time.perf_counter() - t0,
     }
     _RUNS[memo] = out
+    return out
+
+
+def jamming_summary(jam: dict) -> dict:
+    """Who jams: {mode: [S, Z] fraction of a held-out deployment's slots each UAV jams} ->
+    {mode: {"per_uav": [Z] mean over seeds, "per_uav_sorted": [Z] mean of each seed's UAVs sorted
+    from most to least jamming (which UAV jams differs by seed), "uavs_jamming_per_slot": mean,
+    "values": [S, Z]}}."""
+    out = {}
+    for mode, v in jam.items():
+        v = np.asarray(v, float)
+        out[mode] = {
+            "per_uav": v.mean(0).tolist(),
+            "per_uav_sorted": np.sort(v, axis=1)[:, ::-1].mean(0).tolist(),
+            "uavs_jamming_per_slot": float(v.sum(1).mean()),
+            "values": v.tolist(),
+        }
     return out
 
 
@@ -212,6 +233,7 @@ def run(
             "per_seed": {"seeds": trained["seeds"], **ev[s]["reward"]},
             **{m: claims_lib.eval_entry(ev[s][m]) for m in METRICS if m != "reward"},
             "jamming_fraction_figure": float(np.mean([t["jam"].mean() for t in traces[s]])),
+            "jamming_per_uav": jamming_summary(trained["jamming"][s]),
         }
         for s in wanted
     }
