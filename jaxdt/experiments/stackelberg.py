@@ -198,7 +198,9 @@ def plot(results: dict, path, window: int = 1) -> None:
                 label=f"{name}: {'LE-UAVs' if side == 'leader' else 'EA-UAV'}",
             )
     ax.axhline(0, color="k", lw=0.8)
-    ax.axhspan(-5, 5, color="k", alpha=0.06, lw=0)
+    ax.axhspan(-5, 5, color="k", alpha=0.06, lw=0)  # the 5% a converged side stays within
+    # linear within +-10%, logarithmic beyond: the first phases gain hundreds of percent
+    ax.set_yscale("symlog", linthresh=10)
     ax.set(
         xlabel="phase of the side",
         ylabel="gain of the phase (% of its reward before)",
