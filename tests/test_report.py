@@ -170,3 +170,30 @@ def test_cli_report_subcommand(docs, monkeypatch):
     assert cli.main(["report", "--check"]) == 1
     assert cli.main(["report"]) == 0
     assert cli.main(["report", "--check"]) == 0
+
+
+def test_a_game_result_renders_its_phase_gains_and_diagnostic():
+    e = {"mean": 0.5, "ci95": 0.1}
+    data = {
+        "commit": "abcdef1234567890",
+        "seeds": 8,
+        "wall_s": 60.0,
+        "schemes": {
+            "no_jamming": {
+                "phase_gains": [
+                    {
+                        "index": 3,
+                        "side": "follower",
+                        "before": 2.0,
+                        "after": 2.5,
+                        "gain": e,
+                        "relative_gain": {"mean": 0.25, "ci95": 0.05},
+                    },
+                ],  # fmt: skip
+                "equilibrium": {"leader": {"before": e, "after": e, "gain": e, "relative_gain": e}},
+            }
+        },
+    }
+    text = report.render_experiment("stackelberg", data)
+    assert "| no_jamming | 2 | follower | 2.000 | 2.500 | +0.500 ± 0.100 | +25.0% ± 5.0% |" in text
+    assert "| no_jamming | leader | +0.500 ± 0.100 |" in text

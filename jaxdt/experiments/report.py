@@ -180,6 +180,7 @@ def render_experiment(name: str, data: dict) -> str:
                 ]
             )
         lines += _table(["method", "greedy", "sampled", "greedy − sampled"], rows)
+    lines += _game_lines(data, d)
     claims = data.get("claims", [])
     if claims:
         lines += ["", "Claims (paired over seeds):", ""]
@@ -216,6 +217,54 @@ def render_experiment(name: str, data: dict) -> str:
         ]
         lines += _table(header, rows)
     return "\n".join(lines)
+
+
+def _game_lines(data: dict, d: int) -> list[str]:
+    """The Stackelberg game's tables (``schemes.<scheme>.phase_gains`` and ``.equilibrium``):
+    every best-response phase's gain, and what one more phase of each side would gain."""
+    schemes = data.get("schemes", {})
+    if not schemes:
+        return []
+
+    def pm(x):
+        return f"{num(x['mean'], d, sign=True)} ± {num(x['ci95'], d)}"
+
+    def pct(x):
+        return f"{100 * x['mean']:+.1f}% ± {100 * x['ci95']:.1f}%"
+
+    lines = ["", "Gain of each best-response phase (its side's reward, paired over seeds):", ""]
+    rows = []
+    for scheme, r in schemes.items():
+        for g in r["phase_gains"]:
+            rows.append(
+                [
+                    scheme,
+                    str(1 + g["index"] // 2),
+                    g["side"],
+                    num(g["before"], d),
+                    num(g["after"], d),
+                    pm(g["gain"]),
+                    pct(g["relative_gain"]),
+                ]
+            )
+    header = ["scheme", "phase", "side", "before", "after", "gain ± 95% CI", "relative"]
+    lines += _table(header, rows)
+    lines += ["", "One more best-response phase against the final opponent:", ""]
+    rows = []
+    for scheme, r in schemes.items():
+        for side, e in r["equilibrium"].items():
+            rows.append(
+                [
+                    scheme,
+                    side,
+                    pm(e["before"]),
+                    pm(e["after"]),
+                    pm(e["gain"]),
+                    pct(e["relative_gain"]),
+                ]
+            )
+    lines += _table(["scheme", "who", "before", "after", "gain", "relative"], rows)
+    return lines
 
 
 def render_results(results: list[tuple[str, dict]]) -> str:

@@ -39,9 +39,9 @@ SIZES = ("quick", "full", "long")
 
 def base_config(quick: bool = False, size: str | None = None) -> sg.StackelbergConfig:
     """full: the paper's scenario (30 GUs, 3 LE-UAVs, T = 100), 5 phases per side of 64k / 32k
-    env steps (leaders / EA-UAV); long: the same total budget split into 12 phases per side of
-    32k / 16k, so that how the gain of one more phase falls with the phases can be read off the
-    two; quick: CI-sized. ``size`` wins over ``quick``."""
+    env steps (leaders / EA-UAV), 480k in all; long: 12 phases per side of 32k / 16k (576k in
+    all), half the budget per phase and more phases, so that how the gain of one more phase falls
+    with the phases and with the budget per phase can be read off the two; quick: CI-sized. ``size`` wins over ``quick``."""
     size = size or ("quick" if quick else "full")
     if size not in SIZES:
         raise ValueError(f"size={size!r}: one of {list(SIZES)}")
@@ -136,6 +136,26 @@ def summarise(runs: list[dict]) -> dict:
         "seeds": len(runs),
         "train_seconds_per_seed": seconds,
     }
+
+
+SUMMARY_KEYS = ("experiment", "size", "commit", "dirty", "versions", "python", "config", "seeds")
+
+
+def slim(result: dict) -> dict:
+    """The run's result without its raw curves: provenance, and per scheme the per-phase gains,
+    the equilibrium diagnostic and the last phase's evaluation (what docs/results holds and
+    ``jaxdt report`` renders)."""
+    out = {k: result[k] for k in SUMMARY_KEYS if k in result}
+    out["wall_s"] = result["wall_s"]
+    out["schemes"] = {
+        scheme: {
+            "phase_gains": r["phase_gains"],
+            "equilibrium": r["equilibrium"],
+            "final": r["phases"][-1],
+        }
+        for scheme, r in result["results"].items()
+    }
+    return out
 
 
 def episode_smooth(values, phase, window: int) -> np.ndarray:
@@ -252,6 +272,7 @@ def run(
     result = {"experiment": tag, "size": size, "results": results, "runs": raw}
     result = provenance.stamp(result, {"size": size, **dataclasses.asdict(base)}, seeds, wall)
     common.save(folder, name, result)
+    common.save(folder, f"{name}_summary", slim(result))
     with open(folder / f"{name}.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(
