@@ -189,7 +189,7 @@ def test_a_game_result_renders_its_phase_gains_and_diagnostic():
                         "gain": e,
                         "relative_gain": {"mean": 0.25, "ci95": 0.05},
                     },
-                ],  # fmt: skip
+                ],
                 "equilibrium": {"leader": {"before": e, "after": e, "gain": e, "relative_gain": e}},
             }
         },
