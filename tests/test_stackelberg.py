@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import chex
@@ -273,3 +274,28 @@ def test_phase_gains_and_the_figure_from_real_runs(alternating, tmp_path):
         assert g["relative_gain"]["mean"] == pytest.approx(g["gain"]["mean"] / abs(g["before"]))
     exp.plot({"mode_switching": summary}, tmp_path / "s.png")
     assert (tmp_path / "s.png").stat().st_size > 10_000
+
+
+def test_a_stopped_stackelberg_experiment_resumes_from_its_cached_schemes(
+    alternating, tmp_path, monkeypatch
+):
+    """``jaxdt reproduce stackelberg`` stopped in its second scheme's batch: the rerun trains
+    only that scheme and writes the whole result (the batches here are the fixture's runs)."""
+    from jaxdt.experiments import stackelberg as exp
+
+    calls = []
+
+    def fake(cfg, keys):
+        calls.append(cfg.scenario["jam_scheme"])
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # the stop, inside the second batch
+        return [dict(r) for r in alternating[:SEEDS]]
+
+    monkeypatch.setattr(exp.sg, "train_stackelberg_batch", fake)
+    with pytest.raises(KeyboardInterrupt):
+        exp.run("stackelberg", out=str(tmp_path), quick=True, seeds=SEEDS)
+    folder = exp.run("stackelberg", out=str(tmp_path), quick=True, seeds=SEEDS)
+    assert calls == ["mode_switching", "no_jamming", "no_jamming"]
+    data = json.loads((folder / "stackelberg_summary.json").read_text())
+    assert set(data["schemes"]) == {"mode_switching", "no_jamming"} and data["wall_s"] > 0
+    assert len(data["schemes"]["no_jamming"]["phase_gains"]) == 2 * TINY.phases

@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import pathlib
 import time
 
 import numpy as np
 
 from jaxdt import provenance
+from jaxdt import runs as runs_io
 from jaxdt.experiments import common, plots
 from jaxdt.rl import stackelberg as sg
 
@@ -260,15 +262,26 @@ def run(
     base = base_config(size=size)
     results, raw = {}, {}
     t0 = time.perf_counter()
+    # each scheme's finished batch is cached: a stopped run resumes with the schemes it had not
+    # finished, and its cost is the compute of every batch, whichever process ran it
+    cache = pathlib.Path(out) / ".cache" / tag
+    walls = {}
     for scheme in schemes(quick):
         cfg = sg.with_scheme(base, scheme)
-        runs = sg.train_stackelberg_batch(cfg, sg.seed_keys(seeds))  # one batch per scheme
-        for out_s in runs:  # drop what is not JSON (networks, the config object)
-            for k in ("leader_params", "follower_params", "config"):
-                out_s.pop(k)
-        results[scheme] = summarise(runs)
-        raw[scheme] = runs
-    wall = time.perf_counter() - t0
+
+        def compute(cfg=cfg):
+            t = time.perf_counter()
+            runs = sg.train_stackelberg_batch(cfg, sg.seed_keys(seeds))  # one batch per scheme
+            for out_s in runs:  # drop what is not JSON (networks, the config object)
+                for k in ("leader_params", "follower_params", "config"):
+                    out_s.pop(k)
+            return {"runs": runs_io.to_jsonable(runs), "wall_s": time.perf_counter() - t}
+
+        batch = common.cached(cache, ("stackelberg", repr(cfg), seeds), compute)
+        results[scheme] = summarise(batch["runs"])
+        raw[scheme] = batch["runs"]
+        walls[scheme] = batch["wall_s"]
+    wall = sum(walls.values()) + max(0.0, time.perf_counter() - t0 - sum(walls.values()))
     result = {"experiment": tag, "size": size, "results": results, "runs": raw}
     result = provenance.stamp(result, {"size": size, **dataclasses.asdict(base)}, seeds, wall)
     common.save(folder, name, result)
