@@ -143,6 +143,14 @@ def initialize(
         heartbeat_timeout_seconds=heartbeat_timeout_s,
         initialization_timeout=initialization_timeout_s,
     )
+    if jax.process_count() > 1:
+        # The first cross-process collective sets up gloo's context, and gloo waits only 30 s
+        # for every process to arrive there. Left to the first training program, that comes
+        # after each process's own checkpoint load, tracing and compiling, which on a loaded
+        # machine differ by more than that; here the processes have just met in initialize.
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("jaxdt.parallel.initialize")
 
 
 def _int_env(name: str) -> int:
