@@ -29,7 +29,7 @@ import numpy as np
 import jaxdt
 from jaxdt import evaluation, provenance, rollout, slam, stats
 from jaxdt.experiments import claims as claims_lib
-from jaxdt.experiments import common, plots
+from jaxdt.experiments import common, convergence, plots
 
 SCHEMES = ("mode_switching", "fixed_jamming", "no_jamming")
 SCHEMES_FIGURES = ("schemes", "uav-throughput", "trajectories")  # the names this module runs
@@ -44,18 +44,8 @@ def base_config(quick: bool = False, size: str | None = None) -> slam.SlamConfig
     medium: 5 rounds x 100 slots, 30k twin steps per round (the convergence experiment's medium
     size); quick: CI-sized, one round (a smaller learner too). ``size`` wins over ``quick``."""
     size = claims_lib.check_size(size or ("quick" if quick else "full"))
-    if size == "quick":
-        return slam.SlamConfig(
-            rounds=1,
-            deploy_slots=20,
-            twin_timesteps=1600,
-            gp_steps=5,
-            grid_size=8,
-            ppo={"num_envs": 16, "num_steps": 50, "num_minibatches": 2, "hidden_sizes": [32, 32]},
-            log=False,
-        )
-    if size == "medium":
-        return slam.SlamConfig(rounds=5, deploy_slots=100, twin_timesteps=30_000)
+    if size != "full":  # the convergence experiment's quick and medium runs, as they are
+        return convergence.base_config(size=size)
     return slam.SlamConfig(rounds=8, deploy_slots=100, twin_timesteps=100_000)
 
 
