@@ -14,6 +14,7 @@ _MODULES = {
     "jamming-power": "sweeps",
     "twin": "twin",
     "stackelberg": "stackelberg",
+    "schemes-budget": "budget",
 }
 
 
@@ -36,6 +37,7 @@ SIZES = {
     "uav-throughput": _DECIDED,
     "trajectories": _DECIDED,
     "stackelberg": ("quick", "full", "long"),
+    "schemes-budget": _DECIDED,
 }
 
 
