@@ -17,6 +17,7 @@ A result file (``provenance.stamp`` adds the first keys)::
      "eval_metric": "secure_throughput" (optional: what the methods' eval numbers measure),
      "decimals": 3 (optional: digits of every number of this file),
      "methods": {name: {"eval": {"greedy": {"mean", "ci95"}, "sampled": {...}, "gap": {...}?}}},
+     "budgets": {multiple: {"methods": {...}, ...}} (optional: a methods table per budget),
      "claims": [stats.paired(...) dicts, each optionally with "paper": the paper's value as text
                 and "decimals"]}
 
@@ -39,6 +40,9 @@ RESULTS_MD = ROOT / "docs" / "RESULTS.md"
 BEGIN = "<!-- results:begin -->"
 END = "<!-- results:end -->"
 DECIMALS = 3
+# experiments that study why a claim came out as it did (not claims of the paper): their claims
+# go to docs/RESULTS.md only, not to the README's verdict table
+DIAGNOSTICS = ("schemes-budget",)
 METRIC_NAMES = {
     "secure_throughput": "secure throughput (Mbit/slot)",
     "throughput": "throughput (Mbit/slot)",
@@ -130,6 +134,8 @@ def render_readme(results: list[tuple[str, dict]]) -> str:
     experiment (say, the default and the paper's learning settings) make the same claims."""
     rows = []
     for name, data in results:
+        if str(data.get("experiment", name)).startswith(DIAGNOSTICS):
+            continue
         for c in data.get("claims", []):
             d = _decimals(data, c)
             rows.append(
@@ -160,26 +166,13 @@ def render_experiment(name: str, data: dict) -> str:
         "",
         f"Commit `{short_commit(data)}`, {seeds} seeds, wall time {wall}.",
     ]
-    methods = data.get("methods", {})
-    if methods:
-        metric = str(data.get("eval_metric", "secure_throughput"))
-        lines += [
-            "",
-            f"Held-out evaluation, {METRIC_NAMES.get(metric, metric)}, mean ± 95% CI:",
-            "",
-        ]
-        rows = []
-        for method, entry in methods.items():
-            ev = entry.get("eval", {})
-            rows.append(
-                [
-                    method,
-                    mean_pm(ev.get("greedy"), d),
-                    mean_pm(ev.get("sampled"), d),
-                    mean_pm(ev.get("gap"), d),
-                ]
-            )
-        lines += _table(["method", "greedy", "sampled", "greedy − sampled"], rows)
+    metric = str(data.get("eval_metric", "secure_throughput"))
+    lines += _methods_lines(data.get("methods", {}), METRIC_NAMES.get(metric, metric), d)
+    for budget, entry in data.get("budgets", {}).items():  # schemes-budget: a table per budget
+        steps = entry.get("twin_timesteps_per_round")
+        what = f"{METRIC_NAMES.get(metric, metric)} at {budget}x the twin budget"
+        what += f" ({steps} steps per round)"
+        lines += _methods_lines(entry.get("methods", {}), what, d)
     lines += _game_lines(data, d)
     claims = data.get("claims", [])
     if claims:
@@ -217,6 +210,25 @@ def render_experiment(name: str, data: dict) -> str:
         ]
         lines += _table(header, rows)
     return "\n".join(lines)
+
+
+def _methods_lines(methods: dict, what: str, d: int) -> list[str]:
+    """The held-out evaluation of ``methods`` ({name: {"eval": ...}}): greedy, sampled, gap."""
+    if not methods:
+        return []
+    rows = []
+    for method, entry in methods.items():
+        ev = entry.get("eval", {})
+        rows.append(
+            [
+                method,
+                mean_pm(ev.get("greedy"), d),
+                mean_pm(ev.get("sampled"), d),
+                mean_pm(ev.get("gap"), d),
+            ]
+        )
+    head = ["", f"Held-out evaluation, {what}, mean ± 95% CI:", ""]
+    return head + _table(["method", "greedy", "sampled", "greedy − sampled"], rows)
 
 
 def _game_lines(data: dict, d: int) -> list[str]:
