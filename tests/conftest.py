@@ -21,7 +21,9 @@ _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR", os.path.join(_ROOT, ".pytest_cache", "jax-compilation")
 )
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# every program, however quick to compile: a test process or subprocess otherwise recompiles the
+# hundred-odd small programs (eager ops, little jits) that every run of the package builds
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 # The long test files first: a serial run (`pytest tests`) follows this order. Under xdist
 # (`make test`: --dist loadfile) files are handed out by their number of tests, most first, and

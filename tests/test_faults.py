@@ -125,10 +125,10 @@ def _train(out, name, xla_cache, *extra):
         "JAX_PLATFORMS": "cpu",
         "XLA_FLAGS": "",
         "PYTHONUNBUFFERED": "1",
-        # every restart loads the programs the first process compiled: a kill costs a restart,
-        # not a compile
+        # every restart loads the programs the first process compiled, the small ones too: a kill
+        # costs a restart, not a compile
         "JAX_COMPILATION_CACHE_DIR": str(xla_cache),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.1",
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
     }
     cmd = [sys.executable, "-m", "jaxdt", "train", *args, "--seeds", "2", "--out", str(out)]
     return subprocess.Popen(
