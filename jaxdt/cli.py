@@ -719,8 +719,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--size",
         choices=("quick", "medium", "full", "long"),
         default=None,
-        help="a named size: convergence and the scheme figures take quick, medium (the size "
-        "docs/results was run at) or full; stackelberg quick, full or long (more, shorter "
+        help="a named size: convergence, kappa and the scheme figures take quick, medium (the "
+        "size docs/results was run at) or full; stackelberg quick, full or long (more, shorter "
         "phases); default full",
     )
     r.add_argument("--seeds", type=int, default=None)

@@ -7,8 +7,10 @@
   arrival_rate -> the demand posterior's mean rate.
 Everything else, (4)-(18) included, is ``jaxdt.envs.network.run_slot``, shared with the real env.
 Each step reports the model mismatch c(x^(t)|f_t) (26), the GP predictive variance at the states
-the step used, as ``info["mismatch"]``, and RPPO's bonus kappa * c (27) as ``info["bonus"]``. The models live in ``params.twin``: a new
-twin (new buffer, new fit) is new data, not a new compile.
+the step used, as ``info["mismatch"]``, and RPPO's bonus kappa * c (27), times the twin's
+``bonus_scale`` (1 by default; r_ref / c_ref puts c on the reward's scale, [I-22]), as
+``info["bonus"]``. The models live in ``params.twin``: a new twin (new buffer, new fit, new kappa
+or scale) is new data, not a new compile.
 """
 
 from __future__ import annotations
@@ -34,7 +36,13 @@ class TwinModel:
     demand: models.DemandPosterior
     channel_weight: jax.Array = 1.0  # relative weights of the two variance terms in c
     motion_weight: jax.Array = 1.0
-    kappa: jax.Array = 0.0  # RPPO's kappa (27): info["bonus"] = kappa * c; 0 = DT-PPO
+    kappa: jax.Array = 0.0  # RPPO's kappa (27): info["bonus"] = kappa * bonus_scale * c
+    # c's factor in the bonus: 1 = the raw standardised variance (SlamConfig.bonus_scale="none");
+    # r_ref / c_ref puts c on r_c's scale ("reward", [I-22]); data, so no recompile
+    bonus_scale: jax.Array = 1.0
+    # c_ref: c at a state the twin knows nothing about, the GPs' prior variances (amplitude^2
+    # of each, weighted as in c), set by the fit
+    prior_mismatch: jax.Array = 1.0
 
 
 class TwinUAV(SecureUAV):
@@ -72,6 +80,8 @@ class TwinUAV(SecureUAV):
                 channel_weight=f32(twin.channel_weight),
                 motion_weight=f32(twin.motion_weight),
                 kappa=f32(twin.kappa),
+                bonus_scale=f32(twin.bonus_scale),
+                prior_mismatch=f32(twin.prior_mismatch),
             )
         return params.replace(world=blank, twin=twin)
 
@@ -80,7 +90,9 @@ class TwinUAV(SecureUAV):
         return self.make_params(self.cfg)
 
     def bonus(self, mismatch: jax.Array, params: EnvParams) -> jax.Array:
-        return params.twin.kappa * mismatch
+        """kappa * bonus_scale * c (27). kappa * 1 is kappa exactly, so the default scale gives
+        bit for bit the unscaled bonus, and kappa = 0 gives exactly 0 at any finite scale."""
+        return params.twin.kappa * params.twin.bonus_scale * mismatch
 
     # --- hooks --------------------------------------------------------------------------------
     def initial_gains_db(self, world, uav_pos, params: EnvParams) -> jax.Array:
@@ -120,8 +132,10 @@ class TwinUAV(SecureUAV):
         return super().sample_exogenous(k_rest, state, params).replace(arrivals=arrivals)
 
     def follow(self, state: EnvState, uav_pos, dec, params: EnvParams, bs, exo=None):
+        # dec.jam: who jams this slot, committed before the EA-UAV moves (a mode-aware model's
+        # inputs; a mode-blind one ignores it)
         disp, var = models.predict_motion(
-            params.twin.motion, state.ea_pos, uav_pos, params.area_size
+            params.twin.motion, state.ea_pos, uav_pos, params.area_size, dec.jam
         )
         if self.sample_posterior:
             # injected normals the channel draw does not use (it takes the [..., 0] parts)

@@ -14,6 +14,7 @@ _MODULES = {
     "jamming-power": "sweeps",
     "twin": "twin",
     "stackelberg": "stackelberg",
+    "kappa": "kappa",
 }
 
 
@@ -35,6 +36,7 @@ SIZES = {
     "schemes": _DECIDED,
     "uav-throughput": _DECIDED,
     "trajectories": _DECIDED,
+    "kappa": _DECIDED,
     "stackelberg": ("quick", "full", "long"),
 }
 

@@ -23,12 +23,18 @@ _SLAM_RUNS: dict = {}
 
 
 def slam_batch(
-    cfg: slam.SlamConfig, seeds: int, methods=None, scenarios=None, cache_dir=None, variants=None
+    cfg: slam.SlamConfig,
+    seeds: int,
+    methods=None,
+    scenarios=None,
+    cache_dir=None,
+    variants=None,
+    kappas=None,
 ) -> slam.SlamResult:
-    """``slam.run(cfg, seeds, methods, scenarios, variants=)``: one batched program for every
-    seed, method and variant, memoised within the process. With ``cache_dir`` the batch
-    checkpoints every round under it and a stopped experiment resumes the batch in flight from
-    its last round."""
+    """``slam.run(cfg, seeds, methods, scenarios, variants=, kappas=)``: one batched program for
+    every seed, method, kappa and variant, memoised within the process. With ``cache_dir`` the
+    batch checkpoints every round under it and a stopped experiment resumes the batch in flight
+    from its last round."""
     what = (
         repr(cfg),
         seeds,
@@ -36,6 +42,8 @@ def slam_batch(
         repr(scenarios),
         repr(variants),
     )
+    if kappas is not None:  # a batch without kappas keeps the key it always had
+        what = (*what, tuple(float(k) for k in kappas))
     if what not in _SLAM_RUNS:
         kwargs = {}
         if (
@@ -47,6 +55,8 @@ def slam_batch(
             kwargs = {"checkpoint_dir": ckpt, "resume": slam.has_checkpoint(ckpt)}
         if variants is not None:
             kwargs["variants"] = variants
+        if kappas is not None:
+            kwargs["kappas"] = list(kappas)
         _SLAM_RUNS[what] = slam.run(cfg, seeds, methods, scenarios, **kwargs)
     return _SLAM_RUNS[what]
 

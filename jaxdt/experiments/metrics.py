@@ -78,9 +78,9 @@ def twin_fidelity(run, cfg, slots: int = 200, seed: int = 99) -> dict:
     )
     # EA motion on the real slots just deployed: predict each step from the previous position
     ea_prev = np.concatenate([real["ea_pos"][:1], real["ea_pos"][:-1]])
-    pred = jax.vmap(lambda e, u: models.predict_motion(twin.motion, e, u, params.area_size)[0])(
-        jnp.asarray(ea_prev[1:]), jnp.asarray(real["uav_pos"][1:])
-    )
+    pred = jax.vmap(
+        lambda e, u, j: models.predict_motion(twin.motion, e, u, params.area_size, j)[0]
+    )(jnp.asarray(ea_prev[1:]), jnp.asarray(real["uav_pos"][1:]), jnp.asarray(real["jam"][1:]))
     motion_err = np.linalg.norm(
         np.asarray(ea_prev[1:] + np.asarray(pred)) - real["ea_pos"][1:], axis=1
     )

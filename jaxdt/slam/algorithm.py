@@ -8,6 +8,10 @@ its seed: the same keys, initial policy and first deployment.
 
     result = run_batch(SlamConfig(rounds=6), num_seeds=16, methods=("dt-ppo", "dt-rppo"))
     result.history["secure_throughput"]    # [32, 6]: run (method-major, then seed) x round
+
+    # a kappa sweep of DT-RPPO in one batch: kappa is data, one run per (kappa, seed)
+    result = run_batch(SlamConfig(rounds=6), 16, ["dt-rppo"], kappas=[0.0, 0.5, 2.0])
+    result.kappas                           # [48]: run i's kappa (kappa-major, then seed)
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import jaxdt
-from jaxdt import parallel, runs
+from jaxdt import parallel, runs, validation
 from jaxdt.envs.twin import TwinUAV
 from jaxdt.rl import ppo
 from jaxdt.slam import fit as twin_fit
@@ -46,7 +50,8 @@ PHASES = ("deploy", "fit", "train")
 @dataclass
 class SlamRun:
     """One run of a batch: its method, seed, JSON-able history (lists, one entry per round or
-    per update for Ideal PPO) and final policy / fusion buffer / twin (pytrees, no run axis)."""
+    per update for Ideal PPO) and final policy / fusion buffer / twin (pytrees, no run axis);
+    kappa: the RPPO weight it trained with (0 for DT-PPO)."""
 
     method: str
     seed: int
@@ -55,13 +60,14 @@ class SlamRun:
     buffer: Any = None
     twin: Any = None
     variant: dict = field(default_factory=dict)
+    kappa: float = 0.0
 
 
 @dataclass
 class SlamResult:
     """S runs: ``history[k]`` [S, R] per run and round (``interactions`` [R], shared);
     ``timings[phase]`` [R] wall seconds of each phase for the whole batch; ``policy``,
-    ``buffer``, ``twin``: pytrees with a leading run axis S."""
+    ``buffer``, ``twin``: pytrees with a leading run axis S; ``kappas[i]``: run i's kappa."""
 
     config: SlamConfig
     methods: list[str]
@@ -73,6 +79,7 @@ class SlamResult:
     twin: Any = None
     wall_s: float = 0.0
     variants: list = field(default_factory=list)  # each run's variant (scenario overrides)
+    kappas: list = field(default_factory=list)  # each run's kappa (0 for DT-PPO)
 
     def __len__(self) -> int:
         return len(self.seeds)
@@ -80,10 +87,12 @@ class SlamResult:
     def __getitem__(self, i: int) -> SlamRun:
         take = lambda tree: None if tree is None else jax.tree.map(lambda a: a[i], tree)  # noqa: E731
         variant = self.variants[i] if self.variants else {}
+        kappa = float(self.kappas[i]) if self.kappas else 0.0
         hist = {
             "method": self.methods[i],
             "seed": self.seeds[i],
             "variant": variant,
+            "kappa": kappa,
             "interactions": np.asarray(self.history["interactions"]).tolist(),
         }
         for k, v in self.history.items():
@@ -99,17 +108,22 @@ class SlamResult:
             take(self.buffer),
             take(self.twin),
             variant,
+            kappa,
         )
 
     def runs(self) -> list[SlamRun]:
         return [self[i] for i in range(len(self))]
 
-    def of(self, method: str, variant: dict | None = None) -> list[SlamRun]:
-        """The runs of ``method`` (and of ``variant``, if given), in seed order."""
+    def of(
+        self, method: str, variant: dict | None = None, kappa: float | None = None
+    ) -> list[SlamRun]:
+        """The runs of ``method`` (and of ``variant`` and ``kappa``, if given), in seed order."""
         return [
             self[i]
             for i in range(len(self))
-            if self.methods[i] == method and (variant is None or self.variants[i] == variant)
+            if self.methods[i] == method
+            and (variant is None or self.variants[i] == variant)
+            and (kappa is None or self.kappas[i] == kappa)
         ]
 
 
@@ -122,10 +136,28 @@ def _stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
 
 
+def _kappa_list(methods: list[str], kappas: Sequence[float] | None) -> list[float] | None:
+    if kappas is None:
+        return None
+    kappas = list(kappas)
+    ok = lambda k: validation.is_number(k) and k >= 0  # noqa: E731
+    if not kappas or not all(ok(k) for k in kappas):
+        raise ValueError(f"kappas={kappas!r} must be a non-empty list of numbers >= 0")
+    if "dt-rppo" not in methods:
+        raise ValueError(f"kappas: given for methods={methods}, but only dt-rppo has a kappa")
+    return [float(k) for k in kappas]
+
+
 def _members(
-    cfg: SlamConfig, num_seeds: int, methods: Sequence[str] | None, variants: Sequence[dict] | None
+    cfg: SlamConfig,
+    num_seeds: int,
+    methods: Sequence[str] | None,
+    variants: Sequence[dict] | None,
+    kappas: Sequence[float] | None = None,
 ):
-    """(method, variant index, seed) of every run: method-major, then variant, then seed."""
+    """(method, kappa, variant index, seed) of every run: method-major, then kappa (DT-RPPO
+    takes every value of ``kappas``, default ``[cfg.kappa]``; DT-PPO is 0), then variant, then
+    seed."""
     methods = [cfg.method] if methods is None else list(methods)
     bad = [m for m in methods if m not in DT_METHODS]
     if bad:
@@ -138,7 +170,15 @@ def _members(
     nv = 1 if variants is None else len(variants)
     if nv < 1:
         raise ValueError("variants: give at least one scenario override dict (or None)")
-    return [(m, v, cfg.seed + s) for m in methods for v in range(nv) for s in range(num_seeds)]
+    grid = _kappa_list(methods, kappas) or [float(cfg.kappa)]
+    per = {"dt-rppo": grid, "dt-ppo": [0.0]}
+    return [
+        (m, k, v, cfg.seed + s)
+        for m in methods
+        for k in per[m]
+        for v in range(nv)
+        for s in range(num_seeds)
+    ]
 
 
 def scenario_configs(
@@ -208,13 +248,16 @@ def _programs(
         cfg.grid_size,
         cfg.gp_steps,
         cfg.motion_capacity,
+        cfg.motion_modes,
         ppo_mesh,
     )
     if key not in _CACHE:
         act = ppo.make_policy_act(pcfg, real_env, real_env.default_params)
         sample = sampler.make_sampler(real_env, act, cfg.deploy_slots, cfg.delta_min, cfg.window)
         area = float(real_env.cfg.area_size)
-        fit = twin_fit.make_fit(area, cfg.grid_size, cfg.gp_steps, cfg.motion_capacity)
+        fit = twin_fit.make_fit(
+            area, cfg.grid_size, cfg.gp_steps, cfg.motion_capacity, cfg.motion_modes
+        )
         train = ppo.make_train(pcfg, twin_env, example_twin_params, mesh=ppo_mesh)
         # one run trains unbatched (its envs shard over the mesh, if any): the same program
         # with or without a mesh, so one run on 1 or N devices agrees to float summation order
@@ -229,6 +272,8 @@ def _programs(
             "train": jax.jit(jax.vmap(train)),
             "single_train": single_train,
             "split": jax.jit(jax.vmap(lambda k: jax.random.split(k, 3))),
+            # [S, slots] rewards, [S] c_ref -> [S]: one program for every kappa and round
+            "scale": jax.jit(twin_fit.reward_bonus_scale),
         }
     return _CACHE[key]
 
@@ -256,12 +301,16 @@ def run_batch(
     progress: bool = False,
     callback: Callable[[int, dict], None] | None = None,
     fit_batching: str | None = None,
+    kappas: Sequence[float] | None = None,
 ) -> SlamResult:
     """Algorithm 1 for ``len(methods) x num_seeds`` runs at once (method-major, then seed
     ``cfg.seed + s``). The runs of one seed share their world, keys and initial policy, so a
     difference between methods at a seed is a paired difference.
 
     methods: DT methods (default ``[cfg.method]``); they differ only in kappa, which is data.
+    kappas: DT-RPPO's kappa values (default ``[cfg.kappa]``), crossed with the seeds and
+      variants like methods: DT-RPPO runs once per value and seed, all in the one batch
+      (``SlamResult.kappas[i]``); kappa = 0 is DT-PPO's program with a zero bonus, exactly.
     scenarios: one ScenarioConfig override dict per seed (data fields only, e.g. world_seed),
       on top of ``cfg.scenario``; the same for every method and variant.
     variants: scenario override dicts crossed with methods and seeds (data fields only, e.g.
@@ -281,25 +330,27 @@ def run_batch(
     if fit_batching not in ("vmap", "runs"):
         raise ValueError(f"fit_batching={fit_batching!r} must be 'vmap' or 'runs'")
     t_start = time.perf_counter()
-    members = _members(cfg, num_seeds, methods, variants)
+    members = _members(cfg, num_seeds, methods, variants, kappas)
     size = len(members)
     real_env, _ = jaxdt.make("SecureUAV-v0", **cfg.scenario)
     scen = [scenario_configs(real_env, cfg, scenarios, num_seeds, v) for v in (variants or [None])]
-    member_scen = [scen[v][s - cfg.seed] for _, v, s in members]
+    member_scen = [scen[v][s - cfg.seed] for _, _, v, s in members]
     real_params = _stack([real_env.make_params(c) for c in member_scen])
     twin_env = TwinUAV(real_env.cfg)
     base_twin_params = _stack([twin_env.make_params(c) for c in member_scen])
-    kappas = jnp.asarray([cfg.kappa if m == "dt-rppo" else 0.0 for m, _, _ in members], jnp.float32)
+    run_kappas = jnp.asarray([k for _, k, _, _ in members], jnp.float32)
     pcfg = cfg.twin_learner()
     place = _Placement(mesh, size)
     ppo_mesh = mesh if (mesh is not None and size == 1) else None
     example = twin_env.make_params(member_scen[0], _example_twin(real_env, cfg))
     prog = _programs(real_env, twin_env, cfg, pcfg, example, ppo_mesh)
     batch_desc = {
-        "members": [list(x) for x in members],
+        "members": [[m, v, s] for m, _, v, s in members],
         "variants": runs.to_jsonable(variants),
         "scenarios": runs.to_jsonable(scenarios),
     }
+    if kappas is not None:  # only then: a batch without kappas describes itself as before
+        batch_desc["kappas"] = [k for _, k, _, _ in members]
 
     state = _initial_state(real_env, cfg, members, real_params, pcfg)
     history = {k: [] for k in ("interactions",) + HISTORY_KEYS}
@@ -367,7 +418,11 @@ def run_batch(
                 outs = [one(*jax.tree.map(lambda a, i=i: a[i], args)) for i in range(size)]
                 twin, warm, samples = _block(_stack(outs))
             warm = twin_fit.warm_to_host(warm)
-        twin = twin.replace(kappa=kappas)
+        if cfg.bonus_scale == "reward":  # c on r_c's scale: r_ref / c_ref per run [I-22]
+            scale = prog["scale"](jnp.asarray(metrics["reward"]), twin.prior_mismatch)
+        else:
+            scale = jnp.ones((size,), jnp.float32)
+        twin = twin.replace(kappa=run_kappas, bonus_scale=scale)
         t2 = time.perf_counter()
         # 3. inter-DT learning: (R)PPO in the twin, warm-started from the deployed policy
         twin_params = base_twin_params.replace(twin=twin)
@@ -439,10 +494,11 @@ def run_batch(
         hist[k] = np.stack(history[k], axis=1) if history[k] else np.zeros((size, 0))
     return SlamResult(
         config=cfg,
-        methods=[m for m, _, _ in members],
-        seeds=[s for _, _, s in members],
+        methods=[m for m, *_ in members],
+        seeds=[s for *_, s in members],
         history=hist,
-        variants=[(variants or [{}])[v] for _, v, _ in members],
+        variants=[(variants or [{}])[v] for _, _, v, _ in members],
+        kappas=[k for _, k, _, _ in members],
         timings={k: np.asarray(v) for k, v in timings.items()},
         policy=state.policy,
         buffer=state.buffer,
@@ -470,7 +526,7 @@ def _initial_state(real_env, cfg: SlamConfig, members, real_params, pcfg) -> sla
             t_slot=jnp.zeros((), jnp.int32),
         )
 
-    seed_keys = jnp.stack([jax.random.PRNGKey(s) for _, _, s in members])
+    seed_keys = jnp.stack([jax.random.PRNGKey(s) for *_, s in members])
     return jax.jit(jax.vmap(one))(seed_keys, real_params)
 
 
@@ -478,7 +534,9 @@ def _example_twin(real_env, cfg: SlamConfig):
     """A twin of the right shapes (for building the learner; its values are never used)."""
     q, z = real_env.cfg.num_gus, real_env.cfg.num_uavs
     buf = fusion.FusionBuffer.empty(cfg.buffer_capacity, fusion.ChannelSample.example(q, z))
-    fit = twin_fit.make_fit(float(real_env.cfg.area_size), cfg.grid_size, 0, cfg.motion_capacity)
+    fit = twin_fit.make_fit(
+        float(real_env.cfg.area_size), cfg.grid_size, 0, cfg.motion_capacity, cfg.motion_modes
+    )
     prior = models.DemandPosterior.prior(q, mean=1.0, strength=1.0)
     with jax.enable_x64(True):
         shapes = jax.eval_shape(lambda: fit(buf, jnp.zeros((2, q)), prior, None)[0])

@@ -13,6 +13,7 @@ METHODS = ("dt-rppo", "dt-ppo", "ideal-ppo")
 DT_METHODS = ("dt-rppo", "dt-ppo")
 PRESETS = ("default", "paper")
 IDEAL_BUDGETS = ("interactions", "compute")
+BONUS_SCALES = ("none", "reward")
 
 # The twin learner's settings. "default": tuned for this project's twin (docs/MODEL.md lists
 # where and why they leave Table I); "paper": Table I's learning settings (PPOConfig.paper()).
@@ -48,6 +49,12 @@ class SlamConfig:
     gp_steps: int = 30  # L-BFGS iterations per refit (warm-started)
     motion_capacity: int = 128  # most recent EA transitions the motion GP keeps
     demand_forget: float = 0.98  # per-round discount of old demand evidence
+    # RPPO's bonus kappa * c on which scale: "none" = c, the GPs' standardised variance, as is;
+    # "reward" = c / c_ref * r_ref, on the real reward's scale [I-22] (fit.reward_bonus_scale)
+    bonus_scale: str = "none"
+    # the EA-motion GP also takes the LE-UAVs' jamming modes as inputs [I-23] (static: it
+    # changes the GP's input dimension, so it is another compiled program)
+    motion_modes: bool = False
     ppo: dict = field(default_factory=dict)
     preset: str = "default"
     seed: int = 0
@@ -67,6 +74,8 @@ class SlamConfig:
         check("method", self.method in METHODS, f"one of {list(METHODS)}")
         check("preset", self.preset in PRESETS, f"one of {list(PRESETS)}")
         check("ideal_budget", self.ideal_budget in IDEAL_BUDGETS, f"one of {list(IDEAL_BUDGETS)}")
+        check("bonus_scale", self.bonus_scale in BONUS_SCALES, f"one of {list(BONUS_SCALES)}")
+        check("motion_modes", isinstance(self.motion_modes, bool), "true or false")
         for name in (
             "rounds",
             "deploy_slots",
@@ -162,4 +171,4 @@ class SlamConfig:
         )
 
 
-__all__ = ["DT_METHODS", "IDEAL_BUDGETS", "METHODS", "PRESETS", "SlamConfig"]
+__all__ = ["BONUS_SCALES", "DT_METHODS", "IDEAL_BUDGETS", "METHODS", "PRESETS", "SlamConfig"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from jaxdt import rollout
+from jaxdt.envs import actions
 from jaxdt.twin import buffer as fusion
 
 METRICS = ("secure_throughput", "throughput", "eavesdropped", "reward")
@@ -15,8 +16,9 @@ def make_sampler(env, act: rollout.PolicyAct, slots: int, delta_min: float, wind
     """-> ``sample(key, actor_params, params, env_state, buf, counts, t0)`` for ONE run (vmap it
     over seeds) -> (env_state, buf, counts, metrics [slots] per ``METRICS``).
 
-    Every LE-UAV reports what it measured each slot, eta(t) = {h(t), l_e(t)}: each report is one
-    real interaction (the paper's "each information collection"). counts: [2, Q] packets seen
+    Every LE-UAV reports what it measured each slot, eta(t) = {h(t), l_e(t)} (with the slot's
+    modes, ``ChannelSample.jam``): each report is one real interaction (the paper's "each
+    information collection"). counts: [2, Q] packets seen
     and slots observed per GU; served GUs report their arrivals (the demand posterior's data).
     params: the real env's EnvParams (traced: runs of different scenario data share the program).
     """
@@ -24,9 +26,10 @@ def make_sampler(env, act: rollout.PolicyAct, slots: int, delta_min: float, wind
     def sample(key, actor_params, params, state, buf, counts, t0):
         def record(carry, before, step):
             buf, counts, t = carry
-            _, new, out, extras, _, exo = step
+            _, new, out, extras, action, exo = step
+            jam = actions.decode(action, params).jam  # who jammed: the leaders know their modes
             payload = fusion.ChannelSample.from_slot(
-                new.g2u_db, out.collected, before.ea_pos, new.uav_pos, new.ea_pos
+                new.g2u_db, out.collected, before.ea_pos, new.uav_pos, new.ea_pos, jam
             )
             buf = fusion.insert(buf, new.uav_pos, t, payload, delta_min, window)
             served = (jnp.sum(out.collected, axis=1) > 0).astype(jnp.float32)

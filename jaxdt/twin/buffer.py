@@ -98,7 +98,9 @@ class ChannelSample:
     location (the channel map's targets at X = pos); collected: [Q] Mbit collected from
     each GU by this UAV in the slot (the traffic posterior's data); ea_prev: [2] the
     EA-UAV's position at the end of slot t-1; uav_positions: [Z, 2] all LE-UAVs' positions
-    in slot t; ea_pos: [2] the EA-UAV's position in slot t.
+    in slot t; ea_pos: [2] the EA-UAV's position in slot t; jam: [Z] all LE-UAVs' jamming
+    indicators psi in slot t (the leaders know their own modes; the mode-aware EA-motion
+    model's extra inputs [I-23]).
 
     The EA-UAV, the Stackelberg follower (17), moves after the LE-UAVs, so
     (ea_prev, uav_positions) -> ea_pos is one complete transition of the EA-motion
@@ -111,20 +113,24 @@ class ChannelSample:
     ea_prev: jax.Array
     uav_positions: jax.Array
     ea_pos: jax.Array
+    jam: jax.Array
 
     @classmethod
     def example(cls, num_gus: int, num_uavs: int) -> ChannelSample:
         """Zeros of one sample's shapes, for ``FusionBuffer.empty``."""
         z = jnp.zeros
-        return cls(z(num_gus), z(num_gus), z(2), z((num_uavs, 2)), z(2))
+        return cls(z(num_gus), z(num_gus), z(2), z((num_uavs, 2)), z(2), z(num_uavs))
 
     @classmethod
-    def from_slot(cls, gains_db, collected, ea_prev, uav_positions, ea_pos) -> ChannelSample:
+    def from_slot(
+        cls, gains_db, collected, ea_prev, uav_positions, ea_pos, jam=None
+    ) -> ChannelSample:
         """The Z reports of one slot, from the environment's layout. -> leaves [Z, ...].
 
         gains_db: [Q, Z] (the env's g2u_db); collected: [Q, Z] (network.SlotOutcome);
-        ea_prev: [2]; uav_positions: [Z, 2]; ea_pos: [2]. The slot-wide fields are
-        repeated for every reporter.
+        ea_prev: [2]; uav_positions: [Z, 2]; ea_pos: [2]; jam: [Z] the decoded modes
+        (``actions.Decoded.jam``; None: nobody jams). The slot-wide fields are repeated for
+        every reporter.
         """
         uav_positions = jnp.asarray(uav_positions, jnp.float32)
         num_uavs = uav_positions.shape[0]
@@ -139,6 +145,7 @@ class ChannelSample:
             ea_prev=rep(ea_prev),
             uav_positions=rep(uav_positions),
             ea_pos=rep(ea_pos),
+            jam=rep(jnp.zeros((num_uavs,)) if jam is None else jam),
         )
 
 
@@ -254,14 +261,15 @@ def one_per_slot(buffer: FusionBuffer) -> jax.Array:
     return v & ~jnp.any(same & before, axis=-1)
 
 
-def ea_arrays(buffer: FusionBuffer) -> tuple[jax.Array, jax.Array, jax.Array]:
+def ea_arrays(buffer: FusionBuffer, modes: bool = False) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The EA-motion model's view of a ChannelSample buffer.
 
-    -> (X [C, 2 + 2Z] = (ea_prev, uav_positions flattened), Y [C, 2] = ea_pos,
-    mask [C] bool, one sample per slot).
+    -> (X [C, 2 + 2Z] = (ea_prev, uav_positions flattened), with ``modes`` [C, 2 + 3Z] =
+    (..., jam), Y [C, 2] = ea_pos, mask [C] bool, one sample per slot).
     """
     p = buffer.payload
-    x = jnp.concatenate([p.ea_prev, p.uav_positions.reshape(*p.ea_prev.shape[:-1], -1)], -1)
+    parts = [p.ea_prev, p.uav_positions.reshape(*p.ea_prev.shape[:-1], -1)]
+    x = jnp.concatenate(parts + ([p.jam] if modes else []), -1)
     return x, p.ea_pos, one_per_slot(buffer)
 
 

@@ -8,7 +8,8 @@ compiled rollout. Each reports its uncertainty:
   posterior mean and variance are precomputed on a G x G grid over the area and interpolated
   bilinearly (``interpolation_error`` measures what that costs against the exact posterior).
 * ``MotionModel``: the EA-UAV's displacement over one slot as a GPR of its position and the
-  LE-UAVs' positions (the paper's "trajectory points of the EA-UAV").
+  LE-UAVs' positions (the paper's "trajectory points of the EA-UAV"), optionally also of the
+  LE-UAVs' jamming modes (``modes=True``, [I-23]).
 * ``DemandPosterior``: a Gamma-Poisson posterior per GU on its arrival rate, updated from the
   packet counts that served GUs report (the paper's Bayesian demand model).
 """
@@ -106,34 +107,54 @@ def interpolation_error(
 
 @struct.dataclass
 class MotionModel:
-    """GPR of the EA-UAV's one-slot displacement (m) given its position and the LE-UAVs' offsets.
+    """GPR of the EA-UAV's one-slot displacement (m) given its position and the LE-UAVs' offsets
+    (and, with ``modes``, their jamming indicators).
 
-    gp: a float32 GPModel over inputs [2 + 2Z] with outputs [2].
+    gp: a float32 GPModel over inputs [2 + 2Z] (``modes``: [2 + 3Z]) with outputs [2];
+    modes: static, whether the inputs include the LE-UAVs' modes (it fixes the input dimension,
+    so it is part of the compiled program, not data).
     """
 
     gp: gpr.GPModel
+    modes: bool = struct.field(pytree_node=False, default=False)
 
 
-def motion_inputs(ea_pos: jax.Array, uav_pos: jax.Array, area_size) -> jax.Array:
-    """[..., 2], [..., Z, 2] -> [..., 2 + 2Z] GP inputs: the EA's position and the LE-UAVs'
-    offsets from it, over the area size. Offsets, because a pursuer's motion depends on where the
-    others are relative to it (absolute coordinates made the GP barely beat zero motion)."""
+def motion_inputs(ea_pos: jax.Array, uav_pos: jax.Array, area_size, jam=None) -> jax.Array:
+    """[..., 2], [..., Z, 2] (and jam [..., Z] 0/1) -> [..., 2 + 2Z] (with jam: [..., 2 + 3Z])
+    GP inputs: the EA's position and the LE-UAVs' offsets from it, over the area size, then who
+    jams. Offsets, because a pursuer's motion depends on where the others are relative to it
+    (absolute coordinates made the GP barely beat zero motion). The modes enter as 0/1 next to
+    coordinates in [0, 1] and offsets in [-1, 1]: under the isotropic kernel one UAV switching
+    mode is as far as crossing the area, so the fitted length scale decides how much the
+    transitions of other mode patterns inform a prediction [I-23]."""
     offsets = (uav_pos - ea_pos[..., None, :]).reshape(uav_pos.shape[:-2] + (-1,))
-    return jnp.concatenate([ea_pos, offsets], axis=-1) / area_size
+    x = jnp.concatenate([ea_pos, offsets], axis=-1) / area_size
+    if jam is None:
+        return x
+    return jnp.concatenate([x, jnp.asarray(jam, x.dtype)], axis=-1)
 
 
-def fit_motion(ea_pos, uav_pos, ea_next, mask, area_size: float, **gp_options) -> MotionModel:
-    """ea_pos [C, 2], uav_pos [C, Z, 2] (after the LE move of that slot), ea_next [C, 2], mask [C]."""
-    x = np.asarray(motion_inputs(jnp.asarray(ea_pos), jnp.asarray(uav_pos), area_size))
+def fit_motion(
+    ea_pos, uav_pos, ea_next, mask, area_size: float, jam=None, **gp_options
+) -> MotionModel:
+    """ea_pos [C, 2], uav_pos [C, Z, 2] (after the LE move of that slot), ea_next [C, 2], mask
+    [C]; jam [C, Z]: the LE-UAVs' jamming indicators of that slot (given: a mode-aware model)."""
+    jam_in = None if jam is None else jnp.asarray(jam)
+    x = np.asarray(motion_inputs(jnp.asarray(ea_pos), jnp.asarray(uav_pos), area_size, jam_in))
     y = np.asarray(ea_next) - np.asarray(ea_pos)
-    return MotionModel(gp=gpr.astype(gpr.fit(x, y, mask, **gp_options), jnp.float32))
+    gp = gpr.astype(gpr.fit(x, y, mask, **gp_options), jnp.float32)
+    return MotionModel(gp=gp, modes=jam is not None)
 
 
 def predict_motion(
-    model: MotionModel, ea_pos: jax.Array, uav_pos: jax.Array, area_size
+    model: MotionModel, ea_pos: jax.Array, uav_pos: jax.Array, area_size, jam=None
 ) -> tuple[jax.Array, jax.Array]:
-    """One query inside a rollout: ea_pos [2], uav_pos [Z, 2] -> (displacement [2] m, var [] standardised)."""
-    mean, var = gpr.predict(model.gp, motion_inputs(ea_pos, uav_pos, area_size)[None, :])
+    """One query inside a rollout: ea_pos [2], uav_pos [Z, 2], jam [Z] (used by a mode-aware
+    model only, which needs it) -> (displacement [2] m, var [] standardised)."""
+    if model.modes and jam is None:
+        raise ValueError("this motion model takes the LE-UAVs' modes: pass jam [Z]")
+    x = motion_inputs(ea_pos, uav_pos, area_size, jam if model.modes else None)
+    mean, var = gpr.predict(model.gp, x[None, :])
     return mean[0], var[0]
 
 
