@@ -48,16 +48,18 @@ TINY = dict(
 @pytest.fixture(scope="module")
 def batches():
     """DT-PPO and DT-RPPO at kappa 0 and 2 for one seed, ONE batch of 3 runs; then the same
-    batch at kappas 0 and 0.5. The twin's learner must trace once for both: kappa is data."""
-    real_train = ppo.make_train
+    batch at kappas 0 and 0.5. The twin's learner and the bonus scale must trace once for both
+    batches and every round: kappa and the scale are data."""
+    real_train, real_scale = ppo.make_train, twin_fit.reward_bonus_scale
     ppo.make_train = lambda *a, **k: chex.assert_max_traces(real_train(*a, **k), n=1)
+    twin_fit.reward_bonus_scale = chex.assert_max_traces(real_scale, n=1)
     algorithm._CACHE.clear()
     try:
         cfg = slam.SlamConfig(**TINY)
         first = slam.run(cfg, 1, ("dt-ppo", "dt-rppo"), kappas=[0.0, 2.0])
         second = slam.run(cfg, 1, ("dt-ppo", "dt-rppo"), kappas=[0.0, 0.5])
     finally:
-        ppo.make_train = real_train
+        ppo.make_train, twin_fit.reward_bonus_scale = real_train, real_scale
         algorithm._CACHE.clear()
     return cfg, first, second
 
