@@ -159,12 +159,16 @@ def figure(result: dict, path: pathlib.Path, seeds: int) -> pathlib.Path:
     """Held-out secure throughput vs kappa, mean and 95% CI over seeds, one panel per action
     mode, one line per EA GP variant (kappa on a symlog axis: 0 is DT-PPO)."""
     kappas = result["kappas"]
+    positive = [k for k in kappas if k > 0]
+    linthresh = min(positive) if positive else 1.0
     fig, axes = plots.figure(len(evaluation.MODES), figsize=(11, 4))
     for ax, mode in zip(axes, evaluation.MODES):
-        for variant, per in result["variants"].items():
+        for i, (variant, per) in enumerate(result["variants"].items()):
             entries = [per[key(k)]["eval"][mode] for k in kappas]
+            # the variants side by side at each kappa, so equal means do not hide a line
+            d = 0.04 * (i - 0.5)
             ax.errorbar(
-                kappas,
+                [k * (1 + d) if k > 0 else d * linthresh for k in kappas],
                 [e["mean"] for e in entries],
                 yerr=[e["ci95"] for e in entries],
                 marker="o",
@@ -172,8 +176,7 @@ def figure(result: dict, path: pathlib.Path, seeds: int) -> pathlib.Path:
                 color=COLORS[variant],
                 label=f"{LABELS[variant]} (n={seeds})",
             )
-        positive = [k for k in kappas if k > 0]
-        ax.set_xscale("symlog", linthresh=min(positive) if positive else 1.0)
+        ax.set_xscale("symlog", linthresh=linthresh)
         ax.set_xticks(kappas)
         ax.set_xticklabels([f"{k:g}" for k in kappas])
         ax.set(
