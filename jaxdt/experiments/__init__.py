@@ -15,6 +15,7 @@ _MODULES = {
     "twin": "twin",
     "stackelberg": "stackelberg",
     "schemes-budget": "budget",
+    "kappa": "kappa",
 }
 
 
@@ -36,6 +37,7 @@ SIZES = {
     "schemes": _DECIDED,
     "uav-throughput": _DECIDED,
     "trajectories": _DECIDED,
+    "kappa": _DECIDED,
     "stackelberg": ("quick", "full", "long"),
     "schemes-budget": _DECIDED,
 }
