@@ -40,9 +40,10 @@ RESULTS_MD = ROOT / "docs" / "RESULTS.md"
 BEGIN = "<!-- results:begin -->"
 END = "<!-- results:end -->"
 DECIMALS = 3
-# experiments that study why a claim came out as it did (not claims of the paper): their claims
-# go to docs/RESULTS.md only, not to the README's verdict table
-DIAGNOSTICS = ("schemes-budget",)
+# studies beyond the paper's own setting (why a claim came out as it did; RPPO under another
+# bonus scale and EA model): their claims go to docs/RESULTS.md only, so the README's verdict
+# table keeps the paper's claims as the paper states them
+DIAGNOSTICS = ("schemes-budget", "kappa")
 METRIC_NAMES = {
     "secure_throughput": "secure throughput (Mbit/slot)",
     "throughput": "throughput (Mbit/slot)",
