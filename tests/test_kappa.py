@@ -262,6 +262,11 @@ def test_the_quick_experiment_writes_its_claims_and_figure(tmp_path):
                 assert len(entry["per_seed"][mode]) == 2
                 assert np.isfinite(entry["eval"][mode]["mean"]), (variant, k, mode)
         assert all(b == 0.0 for b in per["kappa=0"]["twin"]["bonus_per_round"])
+        for entry in per.values():  # the twin each kappa bought, per round and per seed
+            twin = entry["twin"]
+            assert len(twin["channel_error_db_per_round"]) == len(twin["samples_per_round"])
+            assert len(twin["final_channel_error_db_per_seed"]) == 2
+            assert np.all(np.isfinite(twin["final_channel_error_db_per_seed"]))
         assert all(s > 0 for s in per["kappa=1"]["twin"]["bonus_scale_per_round"])
     n_pos = len(kappas) - 1
     assert len(data["claims"]) == len(kappa_exp.MOTION) * n_pos * len(evaluation.MODES)

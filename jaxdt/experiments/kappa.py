@@ -66,6 +66,13 @@ def _twin_summary(histories: list[dict], kappa: float) -> dict:
         "mismatch_per_round": c.mean(0).tolist(),
         "bonus_per_round": b.mean(0).tolist(),
         "real_reward_per_round": np.mean([h["reward"] for h in histories], 0).tolist(),
+        # what the bonus is for: a better twin (channel map error against the real channels, in
+        # dB) from a fuller fusion buffer; per seed at the last round, for paired comparisons
+        "channel_error_db_per_round": np.mean(
+            [h["channel_error_db"] for h in histories], 0
+        ).tolist(),
+        "samples_per_round": np.mean([h["samples"] for h in histories], 0).tolist(),
+        "final_channel_error_db_per_seed": [float(h["channel_error_db"][-1]) for h in histories],
     }
     if kappa > 0:
         scale = b / np.maximum(kappa * c, 1e-30)
