@@ -41,11 +41,12 @@ run: install
 	$(BIN)/jaxdt train
 
 # Every test has a per-test timeout (pyproject); the whole suite is bounded too so a hang fails fast,
-# with room for a machine twice as slow as the one the suite was last timed on (.ci/run's own bound
-# is 85 min).
-# One worker per core (pytest-xdist), a test file per worker at a time: module fixtures are built once.
+# with room for a machine well over twice as slow as the one the suite was last timed on (.ci/run's
+# own bound is 87 min).
+# One worker per core (pytest-xdist), a test file per worker at a time: module fixtures are built once;
+# files are handed out longest first (tests/conftest.py), not by their number of tests.
 test: install-test
-	timeout 70m $(BIN)/python -m pytest -q --timeout=600 -n auto --dist loadfile tests
+	timeout 80m $(BIN)/python -m pytest -q --timeout=600 -n auto --dist loadfile --no-loadscope-reorder tests
 
 bench: install-bench
 	$(BIN)/python benchmarks/env_throughput.py

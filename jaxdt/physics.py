@@ -12,11 +12,17 @@ Units: metres, seconds, watts, Mbit, Mbit/s. Interpretations of the paper are in
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-LN10_OVER_10 = jnp.log(10.0) / 10.0
-LN2 = jnp.log(2.0)
+# NumPy float32 scalars (the same float32 values jnp.log gives), not jax arrays: a jax array
+# built at import time starts the XLA backend when the package is imported, before a user can
+# set jax's config or call jax.distributed.initialize, and before a fork
+LN10_OVER_10 = np.float32(math.log(10.0) / 10.0)
+LN2 = np.float32(math.log(2.0))
 
 
 def db_to_linear(x_db: jax.Array) -> jax.Array:

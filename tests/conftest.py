@@ -25,22 +25,29 @@ os.environ.setdefault(
 # hundred-odd small programs (eager ops, little jits) that every run of the package builds
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
-# The long test files first: a serial run (`pytest tests`) follows this order. Under xdist
-# (`make test`: --dist loadfile) files are handed out by their number of tests, most first, and
-# this order breaks the ties. Order only: every file still runs.
+# The long test files first, longest first (their measured totals), so that neither worker is
+# left with a long file at the end: `make test` runs xdist with --no-loadscope-reorder, which
+# hands files out in this order (xdist would otherwise order them by number of tests); a serial
+# run (`pytest tests`) follows it too. Order only: every file still runs.
 _LONG_FIRST = (
-    "test_notebooks.py",
-    "test_distributed.py",
     "test_faults.py",
-    "test_convergence.py",
-    "test_stackelberg.py",
-    "test_slam.py",
     "test_sweep.py",
-    "test_checkpoint.py",
+    "test_slam.py",
+    "test_convergence.py",
+    "test_distributed.py",
+    "test_kappa.py",
+    "test_notebooks.py",
+    "test_stackelberg.py",
+    "test_schemes.py",
+    "test_env.py",
     "test_twin.py",
-    "test_rollout.py",
-    "test_evaluation.py",
+    "test_gpr.py",
     "test_parallel.py",
+    "test_evaluation.py",
+    "test_checkpoint.py",
+    "test_ppo.py",
+    "test_parity.py",
+    "test_rollout.py",
 )
 
 

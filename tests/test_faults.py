@@ -9,13 +9,14 @@ each: its finished run equals the uninterrupted one.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
+import pickle
 import random
 import shutil
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 
 import numpy as np
@@ -23,24 +24,45 @@ import pytest
 
 from jaxdt.slam import state as slam_state
 
-# A writer that saves round r's state (every leaf = r) and metadata (history of r + 1 entries)
-# for r = 0, 1, 2, ...; it prints r once round r is complete on disk.
-_WRITER = textwrap.dedent(
-    """
-    import sys
-    import numpy as np
+
+def _writer(folder: str, conn) -> None:
+    """Save round r's state (every leaf = r) and metadata (history of r + 1 entries) for
+    r = start, start + 1, ...; send r once round r is complete on disk. Runs in a child of the
+    forkserver, which imported the state module once: a child starts in milliseconds, so the
+    trials cost saves, not interpreter starts."""
     from jaxdt.slam import state as st
 
-    folder = sys.argv[1]
-    start = 0 if st.latest_round(folder) is None else st.latest_round(folder) + 1
-    for r in range(start, 100_000):
-        s = st.SlamState(policy={"w": np.full((64, 64), r, np.float32)}, env_state=np.full(8, r),
-                         buffer=np.full((256, 4), r, np.float32), counts=np.full((2, 6), r, np.float32),
-                         key=np.full(2, r, np.uint32), t_slot=np.asarray(r, np.int32))
+    latest = st.latest_round(folder)
+    for r in range(0 if latest is None else latest + 1, 100_000):
+        s = st.SlamState(
+            policy={"w": np.full((64, 64), r, np.float32)},
+            env_state=np.full(8, r),
+            buffer=np.full((256, 4), r, np.float32),
+            counts=np.full((2, 6), r, np.float32),
+            key=np.full(2, r, np.uint32),
+            t_slot=np.asarray(r, np.int32),
+        )
         st.save(folder, r, s, {"history": {"x": list(range(r + 1))}})
-        print(r, flush=True)
-    """
-)
+        conn.send(r)
+
+
+def _start_writer(ctx, folder):
+    """-> (process, receiving end): the writer on ``folder`` in a fresh forked child."""
+    recv, send = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=_writer, args=(str(folder), send), daemon=True)
+    p.start()
+    send.close()  # the child holds the only sending end: its death ends the stream
+    return p, recv
+
+
+def _rounds_sent(recv) -> list[int]:
+    """Every round the (killed) writer announced; a message cut by the kill ends the stream."""
+    out = []
+    while True:
+        try:
+            out.append(recv.recv())
+        except (EOFError, OSError, pickle.UnpicklingError):
+            return out
 
 
 def _like():
@@ -57,23 +79,30 @@ def _like():
 def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
     rng = random.Random(0)
     folder = tmp_path / "state"
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": ""}
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["jaxdt.slam.state", "pytest"])
+    # how long one save takes on this machine now (rounds 1 -> 3 of a throwaway folder): the
+    # kills fall anywhere within about two saves after a process's first, however slow it is
+    p, recv = _start_writer(ctx, tmp_path / "timing")
+    recv.recv()
+    t0 = time.monotonic()
+    recv.recv(), recv.recv()
+    save_s = (time.monotonic() - t0) / 2
+    p.kill()
+    p.join(30)
     last_done = -1
     for trial in range(20):
-        p = subprocess.Popen(
-            [sys.executable, "-c", _WRITER, str(folder)], stdout=subprocess.PIPE, text=True, env=env
-        )
-        first = p.stdout.readline()  # one round written by this process: it is now saving the next
-        assert first.strip(), "the writer died before it saved anything"
-        time.sleep(rng.uniform(0.0, 0.4))
-        p.send_signal(signal.SIGKILL)
-        out = first + p.stdout.read()
-        p.wait(30)
-        done = [int(x) for x in out.split()]
+        p, recv = _start_writer(ctx, folder)
+        first = recv.recv()  # one round written by this process: it is now saving the next
+        time.sleep(rng.uniform(0.0, 2.0 * save_s))
+        p.kill()  # SIGKILL
+        p.join(30)
+        done = [first, *_rounds_sent(recv)]
+        recv.close()
         last_done = max([last_done, *done])
         state, meta = slam_state.load(folder, _like())
         r = meta["round"]
-        # the newest complete round: every round printed is on disk; the one in flight may be too
+        # the newest complete round: every round sent is on disk; the one in flight may be too
         assert r in (last_done, last_done + 1), (trial, r, last_done)
         last_done = r
         for leaf in (
@@ -89,7 +118,9 @@ def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
         kept = sorted(p.name for p in folder.iterdir() if not p.name.startswith("."))
         # a kill between the rename and the pruning leaves one more, pruned by the next save
         assert len(kept) <= slam_state.KEEP + 1 and kept[-1] == f"round-{r:05d}"
-    assert last_done >= 20  # the kills fell across many saves, not one
+    # every process completes at least one round before its kill, so the 20 kills fell in 20
+    # different saves; the spread of the delay over two saves lets some rounds complete between
+    assert last_done >= 19, last_done
 
 
 def test_a_round_whose_deletion_was_killed_is_cleaned_up_by_the_next_save(tmp_path):

@@ -122,3 +122,23 @@ def test_the_checker_sees_an_upward_import(tmp_path):
     f.write_text("from jaxdt.rl import ppo\nimport jaxdt.slam.algorithm\n")
     assert imports_of(f) == {"jaxdt.rl.ppo", "jaxdt.slam.algorithm"}
     assert layer("jaxdt.rl.ppo") > layer("jaxdt.envs.secure_uav")
+
+
+def test_importing_the_package_starts_no_jax_backend():
+    """Importing any module of jaxdt builds no jax array: a backend started at import would come
+    before a user's jax.config updates and jax.distributed.initialize, and before a fork."""
+    import subprocess
+    import sys
+
+    modules = sorted(
+        ".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+        for p in PKG.rglob("*.py")
+        if p.name != "__main__.py"
+    )
+    code = "\n".join(
+        [*(f"import {m}" for m in modules), "from jax._src import xla_bridge",
+         "assert not xla_bridge._backends, sorted(xla_bridge._backends)"]
+    )  # fmt: skip
+    env = {"PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu", "MPLBACKEND": "Agg"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
