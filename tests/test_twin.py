@@ -428,12 +428,11 @@ def test_motion_model_beats_zero_displacement():
 
 
 def test_posterior_samples_option_draws_channels_motion_and_rates():
-    """TwinUAV(sample_posterior=True): same API, finite, and different from the posterior mean."""
-    from jaxdt.envs.twin import TwinUAV
-
-    env, params, twin = _posterior_case()
-    mean_env, sample_env = TwinUAV(env.cfg), TwinUAV(env.cfg, sample_posterior=True)
-    tp = mean_env.make_params(env.cfg, twin)
+    """TwinUAV(sample_posterior=True): same API, finite, and different from the posterior mean
+    (a twin conditioned on real reports, as every test here builds it)."""
+    cfg = compiled()["env"].cfg
+    mean_env, sample_env = TwinUAV(cfg), TwinUAV(cfg, sample_posterior=True)
+    tp = mean_env.make_params(cfg, twin(0))
     key = jax.random.PRNGKey(3)
     _, s0 = mean_env.reset(key, tp)
     action = mean_env.action_space(tp).sample(key)
@@ -445,31 +444,3 @@ def test_posterior_samples_option_draws_channels_motion_and_rates():
         outs.append((new, exo))
     assert not np.allclose(outs[0][0].g2u_db, outs[1][0].g2u_db)
     assert not np.allclose(outs[0][0].ea_pos, outs[1][0].ea_pos)
-
-
-def _posterior_case():
-    import jaxdt
-    from jaxdt import slam
-
-    h = slam.run(
-        slam.SlamConfig(
-            rounds=1,
-            deploy_slots=15,
-            twin_timesteps=800,
-            gp_steps=5,
-            grid_size=10,
-            motion_capacity=16,
-            buffer_capacity=64,
-            scenario={"num_gus": 4, "num_uavs": 2},
-            ppo={
-                "num_envs": 16,
-                "num_steps": 50,
-                "num_minibatches": 2,
-                "num_epochs": 1,
-                "hidden_sizes": [16],
-            },
-            log=False,
-        )
-    )[0]
-    env, params = jaxdt.make("SecureUAV-v0", num_gus=4, num_uavs=2)
-    return env, params, h.twin

@@ -22,10 +22,9 @@ import dataclasses
 import pathlib
 import time
 
-import jax.numpy as jnp
 import numpy as np
 
-from jaxdt import evaluation, provenance, rollout
+from jaxdt import evaluation, provenance
 from jaxdt.experiments import claims as claims_lib
 from jaxdt.experiments import common, plots, schemes
 
@@ -42,52 +41,16 @@ def budget_config(base, multiple: int):
 
 
 def train_and_evaluate(cfg, seeds: int, size: str, cache_dir) -> dict:
-    """MS and FJ x seeds at one budget, one batch. -> {"eval": {scheme: {metric: {mode: [S]}}},
-    "jamming": {scheme: jamming_summary}, "wall_s": {"dt-slam", "eval"}, "env_steps": per run}."""
-    seed_list = list(range(cfg.seed, cfg.seed + seeds))
-    res = common.slam_batch(
-        cfg,
-        seeds,
-        ["dt-rppo"],
-        scenarios=claims_lib.worlds(seed_list),
-        variants=[{"jam_scheme": s} for s in PAIR],
-        cache_dir=cache_dir,
-    )
-    t0 = time.perf_counter()
-    actor = res.policy["actor"]
-    ev = claims_lib.evaluate(
-        cfg, cfg.twin_learner(), "partial", actor, res.seeds, size, variants=res.variants
-    )
-    per_run = {m: claims_lib.values(ev, m) for m in METRICS}
-    # who jams, per UAV, in both modes: one held-out deployment per run, as schemes reports it
-    env, params = claims_lib.real_params(cfg, "partial", res.seeds, res.variants)
-    acts = evaluation.acts_for(env, env.default_params, cfg.twin_learner())
-    keys = jnp.stack([evaluation.heldout_key(int(s)) for s in res.seeds])
-    mode_frac = {
-        mode: np.asarray(
-            rollout.deploy_traces_batch(env, params, acts[mode], actor, keys, schemes.SLOTS[size])[
-                "jam"
-            ].mean(axis=1)
-        )
-        for mode in evaluation.MODES
-    }  # [R, Z]
-    out: dict = {"eval": {}, "jamming": {}}
-    for s in PAIR:
-        idx = [i for i in range(len(res)) if res.variants[i]["jam_scheme"] == s]
-        assert [res.seeds[i] for i in idx] == seed_list  # variant-major, then seed: paired
-        out["eval"][s] = {
-            m: {mode: [per_run[m][mode][i] for i in idx] for mode in evaluation.MODES}
-            for m in METRICS
-        }
-        out["jamming"][s] = schemes.jamming_summary(
-            {mode: mode_frac[mode][idx] for mode in evaluation.MODES}
-        )
-    out["wall_s"] = {
-        "dt-slam": float(sum(np.sum(v) for v in res.timings.values())),
-        "eval": time.perf_counter() - t0,
+    """MS and FJ x seeds at one budget: ``schemes.train_and_evaluate`` for the pair, one batch.
+    -> {"eval": {scheme: {metric: {mode: [S]}}}, "jamming": {scheme: jamming_summary},
+    "wall_s": {"dt-slam", "eval"}, "twin_env_steps_per_run"}."""
+    res = schemes.train_and_evaluate(cfg, seeds, size, cache_dir, schemes=PAIR)
+    return {
+        "eval": {s: {m: res["eval"][s][m] for m in METRICS} for s in PAIR},
+        "jamming": {s: schemes.jamming_summary(res["jamming"][s]) for s in PAIR},
+        "wall_s": res["wall_s"],
+        "twin_env_steps_per_run": int(cfg.rounds * cfg.twin_timesteps),
     }
-    out["twin_env_steps_per_run"] = int(cfg.rounds * cfg.twin_timesteps)
-    return out
 
 
 def gap_claims(ev: dict, multiple: int) -> list[dict]:

@@ -54,14 +54,18 @@ def base_config(quick: bool = False, size: str | None = None) -> slam.SlamConfig
 _RUNS: dict = {}
 
 
-def train_and_evaluate(base: slam.SlamConfig, seeds: int, size: str, cache_dir=None) -> dict:
-    """DT-RPPO under every scheme and seed (one batched program, checkpointed every round under
-    ``cache_dir``), then the held-out evaluation of every final policy and one held-out
-    deployment of ``SLOTS[size]`` slots each (one vmapped program each).
+def train_and_evaluate(
+    base: slam.SlamConfig, seeds: int, size: str, cache_dir=None, schemes=SCHEMES
+) -> dict:
+    """DT-RPPO under each of ``schemes`` and every seed (one batched program, checkpointed every
+    round under ``cache_dir``), then the held-out evaluation of every final policy and one
+    held-out deployment of ``SLOTS[size]`` slots each (one vmapped program each). The
+    ``schemes-budget`` experiment runs it for two schemes at each budget.
 
     -> {"seeds": [S], "eval": {scheme: {metric: {mode: [S]}}}, "traces": {scheme: [per seed]},
-    "wall_s": {"dt-slam", "eval"}}."""
-    memo = (repr(base), seeds, size)
+    "jamming": {scheme: {mode: [S, Z]}}, "wall_s": {"dt-slam", "eval"}}."""
+    schemes = tuple(schemes)
+    memo = (repr(base), seeds, size, schemes)
     if memo in _RUNS:
         return _RUNS[memo]
     seed_list = list(range(base.seed, base.seed + seeds))
@@ -70,7 +74,7 @@ def train_and_evaluate(base: slam.SlamConfig, seeds: int, size: str, cache_dir=N
         seeds,
         ["dt-rppo"],
         scenarios=claims_lib.worlds(seed_list),
-        variants=[{"jam_scheme": s} for s in SCHEMES],
+        variants=[{"jam_scheme": s} for s in schemes],
         cache_dir=cache_dir,
     )
     t0 = time.perf_counter()
@@ -87,7 +91,7 @@ def train_and_evaluate(base: slam.SlamConfig, seeds: int, size: str, cache_dir=N
     jam = {"greedy": greedy["jam"].mean(axis=1), "sampled": tr["jam"].mean(axis=1)}  # [R, Z]
     per_run = {m: claims_lib.values(ev, m) for m in METRICS}
     out = {"seeds": seed_list, "eval": {}, "traces": {}, "jamming": {}}
-    for s in SCHEMES:
+    for s in schemes:
         idx = [i for i in range(len(res)) if res.variants[i]["jam_scheme"] == s]
         assert [res.seeds[i] for i in idx] == seed_list  # variant-major, then seed: paired
         out["eval"][s] = {
