@@ -98,8 +98,9 @@ def episode_length_of(env, params, episode_length: int | None) -> int:
     return int(episode_length)
 
 
-def _episode(env, act, mask_fn, length, params, actor_params, key):
-    """One episode from ``env.reset``: -> {metric: [] mean over its slots}."""
+def _episode(env, act, mask_fn, length, metrics, params, actor_params, key):
+    """One episode from ``env.reset``: -> {metric: [] mean over its slots} for ``metrics``
+    ("reward" or info keys of the env's step)."""
     k_reset, k_slots = jax.random.split(key)
     obs, state = env.reset(k_reset, params)
 
@@ -112,7 +113,7 @@ def _episode(env, act, mask_fn, length, params, actor_params, key):
         )
         # step_env: one episode needs no auto-reset (T slots from reset; length <= T is checked)
         obs, state, reward, terminated, info = env.step_env(k_env, state, action, params)
-        values = {m: (reward if m == "reward" else info[m]) for m in METRICS}
+        values = {m: (reward if m == "reward" else info[m]) for m in metrics}
         weight = alive.astype(jnp.float32)
         rec = {m: weight * jnp.asarray(v, jnp.float32) for m, v in values.items()}
         return (obs, state, jnp.logical_and(alive, jnp.logical_not(terminated))), (rec, weight)
@@ -123,28 +124,30 @@ def _episode(env, act, mask_fn, length, params, actor_params, key):
     return {m: jnp.sum(v) / count for m, v in rec.items()}
 
 
-def _episodes(env, modes, mask_fn, episodes, length, params, actor_params, key):
+def _episodes(env, modes, mask_fn, episodes, length, metrics, params, actor_params, key):
     """All modes on the same E episode keys: -> {mode: {metric: [E]}}."""
     keys = jax.random.split(key, episodes)
     return {
         name: jax.vmap(
-            functools.partial(_episode, env, act, mask_fn, length, params, actor_params)
+            functools.partial(_episode, env, act, mask_fn, length, metrics, params, actor_params)
         )(keys)
         for name, act in modes
     }
 
 
-_STATIC = ("env", "modes", "mask_fn", "episodes", "length")
+_STATIC = ("env", "modes", "mask_fn", "episodes", "length", "metrics")
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
-def _run(params, actor_params, key, *, env, modes, mask_fn, episodes, length):
-    return _episodes(env, modes, mask_fn, episodes, length, params, actor_params, key)
+def _run(params, actor_params, key, *, env, modes, mask_fn, episodes, length, metrics):
+    return _episodes(env, modes, mask_fn, episodes, length, metrics, params, actor_params, key)
 
 
 @functools.partial(jax.jit, static_argnames=(*_STATIC, "params_axis"))
-def _run_batch(params, actor_params, keys, *, env, modes, mask_fn, episodes, length, params_axis):
-    fn = functools.partial(_episodes, env, modes, mask_fn, episodes, length)
+def _run_batch(
+    params, actor_params, keys, *, env, modes, mask_fn, episodes, length, metrics, params_axis
+):
+    fn = functools.partial(_episodes, env, modes, mask_fn, episodes, length, metrics)
     return jax.vmap(fn, in_axes=(params_axis, 0, 0))(params, actor_params, keys)
 
 
@@ -158,7 +161,7 @@ def _summarise(per_episode: dict, axis: int) -> dict:
             out[name][m] = {"values": v, "mean": mean, "ci95": half}
     if "greedy" in per_episode and "sampled" in per_episode:
         out["gap"] = {}
-        for m in METRICS:
+        for m in per_episode["greedy"]:
             v = per_episode["greedy"][m] - per_episode["sampled"][m]  # paired: same episodes
             mean, half = stats.mean_ci(v, axis=axis)
             out["gap"][m] = {"values": v, "mean": mean, "ci95": half}
@@ -175,6 +178,7 @@ def evaluate(
     episodes: int = 64,
     episode_length: int | None = None,
     mask_fn: Callable | None = None,
+    metrics: tuple[str, ...] = METRICS,
 ) -> dict:
     """Run a policy for ``episodes`` held-out episodes in ``env`` (the real env, ``params``).
 
@@ -184,8 +188,9 @@ def evaluate(
     are padded), passed to ``act`` as its 4th argument.
 
     -> ``{"episodes": E, "episode_length": T, mode: {metric: {"values": [E], "mean": float,
-    "ci95": float}}, "gap": same, greedy - sampled}`` for each metric of ``METRICS``, as NumPy;
-    the gap is there when both modes are. ``summary(result)`` gives the JSON the results need.
+    "ci95": float}}, "gap": same, greedy - sampled}`` for each of ``metrics`` ("reward" or info
+    keys of the env's step; default ``METRICS``), as NumPy; the gap is there when both modes
+    are. ``summary(result)`` gives the JSON the results need.
     """
     modes = _as_modes(act)
     length = episode_length_of(env, params, episode_length)
@@ -198,6 +203,7 @@ def evaluate(
         mask_fn=mask_fn,
         episodes=int(episodes),
         length=length,
+        metrics=tuple(metrics),
     )
     per = jax.tree.map(np.asarray, per)
     out = _summarise(per, axis=0)
@@ -215,6 +221,7 @@ def evaluate_batch(
     episode_length: int | None = None,
     mask_fn: Callable | None = None,
     params_axis: int | None = None,
+    metrics: tuple[str, ...] = METRICS,
 ) -> dict:
     """``evaluate`` for S seeds at once (one program, vmapped over seeds then episodes).
 
@@ -237,6 +244,7 @@ def evaluate_batch(
         mask_fn=mask_fn,
         episodes=int(episodes),
         length=length,
+        metrics=tuple(metrics),
         params_axis=params_axis,
     )
     per = jax.tree.map(np.asarray, per)

@@ -40,6 +40,7 @@ _LONG_FIRST = (
     "test_stackelberg.py",
     "test_schemes.py",
     "test_env.py",
+    "test_heads.py",
     "test_twin.py",
     "test_gpr.py",
     "test_parallel.py",

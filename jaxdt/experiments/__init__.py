@@ -16,6 +16,7 @@ _MODULES = {
     "stackelberg": "stackelberg",
     "schemes-budget": "budget",
     "kappa": "kappa",
+    "heads": "heads",
 }
 
 
@@ -40,6 +41,7 @@ SIZES = {
     "kappa": _DECIDED,
     "stackelberg": ("quick", "full", "long"),
     "schemes-budget": _DECIDED,
+    "heads": _DECIDED,
 }
 
 

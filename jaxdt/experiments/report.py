@@ -41,9 +41,9 @@ BEGIN = "<!-- results:begin -->"
 END = "<!-- results:end -->"
 DECIMALS = 3
 # studies beyond the paper's own setting (why a claim came out as it did; RPPO under another
-# bonus scale and EA model): their claims go to docs/RESULTS.md only, so the README's verdict
-# table keeps the paper's claims as the paper states them
-DIAGNOSTICS = ("schemes-budget", "kappa")
+# bonus scale and EA model; which head a policy's sampling noise carries): their claims go to
+# docs/RESULTS.md only, so the README's verdict table keeps the paper's claims as they stand
+DIAGNOSTICS = ("schemes-budget", "kappa", "heads")
 METRIC_NAMES = {
     "secure_throughput": "secure throughput (Mbit/slot)",
     "throughput": "throughput (Mbit/slot)",
