@@ -107,6 +107,11 @@ def test_deployment_gif_is_an_animation(tmp_path):
     assert path == tmp_path / "sub" / "deployment.gif" and path.is_file()
     with Image.open(path) as im:
         assert im.format == "GIF" and im.n_frames == 30
+        first = np.asarray(im.convert("RGB"))
+        im.seek(im.n_frames - 1)
+        last = np.asarray(im.convert("RGB"))
+    # the frames are drawn on one canvas: each must be its own slot, not the last one drawn
+    assert first.shape == (300, 300, 3) and not np.array_equal(first, last)
 
 
 def test_deployment_gif_subsamples_long_deployments(tmp_path):

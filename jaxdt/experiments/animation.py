@@ -11,9 +11,13 @@ slot by slot; an animation shows both. Each frame draws, for slot ``t``:
 - the EA-UAV's trail and position (black, dashed);
 - one arrow per transmitting UAV to its next hop (the base station or another UAV).
 
-The figure is a ``matplotlib.figure.Figure`` (no pyplot, no backend chosen), saved by
-``matplotlib.animation.PillowWriter``. Long deployments are subsampled to at most ``max_frames``
-frames at a low dpi, so writing a GIF stays cheap enough to do after every ``jaxdt train``.
+The figure is a ``matplotlib.figure.Figure`` on an Agg canvas (no pyplot, no backend chosen).
+What stays (axes, ticks, legend, ground users, the base station) is drawn once; each frame
+restores that background and draws only what moves (matplotlib's blitting: ``copy_from_bbox``,
+``restore_region``, ``draw_artist``), and Pillow writes the frames. ``FuncAnimation.save`` would
+redraw the whole figure, text and ticks included, for every frame, which is most of the cost of
+a GIF. Long deployments are subsampled to at most ``max_frames`` frames at a low dpi, so writing
+a GIF stays cheap enough to do after every ``jaxdt train``.
 """
 
 from __future__ import annotations
@@ -21,8 +25,9 @@ from __future__ import annotations
 import pathlib
 
 import numpy as np
-from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from PIL import Image
 
 __all__ = ["deployment_gif", "frame_slots"]
 
@@ -80,6 +85,7 @@ def deployment_gif(
     slots = frame_slots(num_slots, max_frames)
 
     fig = Figure(figsize=(5, 5), dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     ax.set(xlim=(0, area_size), ylim=(0, area_size), aspect="equal", xlabel="x (m)", ylabel="y (m)")
     if gu_pos is not None:
@@ -98,6 +104,9 @@ def deployment_gif(
     ax.plot([], [], "-", color="tab:purple", label="relay link")
     ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
     title = ax.set_title("")
+    moving = [*trails, *heads, ea_trail, ea_head, title]
+    for a in moving:
+        a.set_animated(True)  # left out of the background, drawn per frame
     arrows: list = []
 
     def draw(i: int):
@@ -123,6 +132,7 @@ def deployment_gif(
                     dst,
                     uav[t, z],
                     arrowprops={"arrowstyle": "->", "color": "tab:purple", "lw": 1.3},
+                    animated=True,
                 )
             )
         ea_trail.set_data(ea[lo : t + 1, 0], ea[lo : t + 1, 1])
@@ -130,7 +140,17 @@ def deployment_gif(
         title.set_text(f"slot {t + 1} / {num_slots}: {int(jam[t].sum())} jamming")
         return [*trails, *heads, ea_trail, ea_head, title, *arrows]
 
-    anim = FuncAnimation(fig, draw, frames=len(slots), blit=False)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    frames = []
+    for i in range(len(slots)):
+        canvas.restore_region(background)
+        for a in draw(i):
+            ax.draw_artist(a)
+        # a copy: the canvas's buffer is overwritten by the next frame
+        frames.append(Image.fromarray(np.array(canvas.buffer_rgba())))
     path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
+    frames[0].save(
+        path, save_all=True, append_images=frames[1:], duration=round(1000 / fps), loop=0
+    )
     return path
