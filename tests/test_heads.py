@@ -121,6 +121,14 @@ def test_the_experiment_evaluates_every_mode_on_the_protocols_episodes(
     diff = np.subtract(per["assoc greedy"]["reward"]["values"], per["sampled"]["reward"]["values"])
     assert c["diff_mean"] == pytest.approx(float(np.mean(diff)))
     assert (folder / "heads.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # docs/RESULTS.md's section: a table by action mode for each of report.MODE_METRICS
+    from jaxdt.experiments import report
+
+    text = report.render_experiment("heads-quick", data)
+    for what in report.MODE_METRICS.values():
+        assert f"Held-out {what} by action mode" in text, what
+    mean = data["methods"]["fixed_jamming"]["per_mode"]["assoc greedy"]["reward"]["mean"]
+    assert "| assoc greedy | " in text and report.num(mean) in text
 
 
 def test_heads_is_a_diagnostic_with_sizes():

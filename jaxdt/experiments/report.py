@@ -44,6 +44,13 @@ DECIMALS = 3
 # bonus scale and EA model; which head a policy's sampling noise carries): their claims go to
 # docs/RESULTS.md only, so the README's verdict table keeps the paper's claims as they stand
 DIAGNOSTICS = ("schemes-budget", "kappa", "heads")
+# heads: the metrics with a table by action mode
+MODE_METRICS = {
+    "reward": "reward per slot",
+    "secure_throughput": "secure throughput (Mbit/slot)",
+    "queued": "data queued at the GUs (Mbit, mean over slots)",
+    "dropped": "data dropped at full GU queues (Mbit/slot)",
+}
 METRIC_NAMES = {
     "secure_throughput": "secure throughput (Mbit/slot)",
     "throughput": "throughput (Mbit/slot)",
@@ -175,6 +182,7 @@ def render_experiment(name: str, data: dict) -> str:
         what += f" ({steps} steps per round)"
         lines += _methods_lines(entry.get("methods", {}), what, d)
     lines += _game_lines(data, d)
+    lines += _modes_lines(data, d)
     claims = data.get("claims", [])
     if claims:
         lines += ["", "Claims (paired over seeds):", ""]
@@ -230,6 +238,28 @@ def _methods_lines(methods: dict, what: str, d: int) -> list[str]:
         )
     head = ["", f"Held-out evaluation, {what}, mean ± 95% CI:", ""]
     return head + _table(["method", "greedy", "sampled", "greedy − sampled"], rows)
+
+
+def _modes_lines(data: dict, d: int) -> list[str]:
+    """heads: a table per metric of ``MODE_METRICS``, one row per action mode (``"modes"``), one
+    column per method, from ``methods[m]["per_mode"][mode][metric]`` ({"mean", "ci95"})."""
+    modes, methods = data.get("modes"), data.get("methods", {})
+    if not modes:
+        return []
+    lines: list[str] = []
+    for metric in MODE_METRICS:
+        rows = [
+            [mode]
+            + [
+                mean_pm(methods[m].get("per_mode", {}).get(mode, {}).get(metric), d)
+                for m in methods
+            ]
+            for mode in modes
+        ]
+        what = MODE_METRICS[metric]
+        lines += ["", f"Held-out {what} by action mode, mean ± 95% CI:", ""]
+        lines += _table(["action mode", *methods], rows)
+    return lines
 
 
 def _game_lines(data: dict, d: int) -> list[str]:
