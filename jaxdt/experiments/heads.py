@@ -73,18 +73,9 @@ def modes() -> dict[str, frozenset]:
 
 
 def trained(base, seeds: int, cache_dir):
-    """The schemes experiment's batch: DT-RPPO under every scheme x seed (``common.slam_batch``
-    with schemes' arguments, so its cache is shared). -> (actor params [R, ...], seeds [R],
-    variants [R])."""
-    seed_list = list(range(base.seed, base.seed + seeds))
-    res = common.slam_batch(
-        base,
-        seeds,
-        ["dt-rppo"],
-        scenarios=claims_lib.worlds(seed_list),
-        variants=[{"jam_scheme": s} for s in schemes.SCHEMES],
-        cache_dir=cache_dir,
-    )
+    """The schemes experiment's batch (``schemes.batch``, its cache shared). -> (actor params
+    [R, ...], seeds [R], variants [R])."""
+    res = schemes.batch(base, seeds, cache_dir)
     return res.policy["actor"], list(res.seeds), list(res.variants)
 
 

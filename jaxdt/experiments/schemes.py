@@ -54,6 +54,21 @@ def base_config(quick: bool = False, size: str | None = None) -> slam.SlamConfig
 _RUNS: dict = {}
 
 
+def batch(base: slam.SlamConfig, seeds: int, cache_dir=None, schemes=SCHEMES) -> slam.SlamResult:
+    """DT-RPPO under each of ``schemes`` x every seed in one batched program (seed s in world
+    s; scheme-major, then seed), checkpointed every round under ``cache_dir``: the training that
+    schemes, schemes-budget and heads evaluate (heads reads schemes' cache)."""
+    seed_list = list(range(base.seed, base.seed + seeds))
+    return common.slam_batch(
+        base,
+        seeds,
+        ["dt-rppo"],
+        scenarios=claims_lib.worlds(seed_list),
+        variants=[{"jam_scheme": s} for s in schemes],
+        cache_dir=cache_dir,
+    )
+
+
 def train_and_evaluate(
     base: slam.SlamConfig, seeds: int, size: str, cache_dir=None, schemes=SCHEMES
 ) -> dict:
@@ -69,14 +84,7 @@ def train_and_evaluate(
     if memo in _RUNS:
         return _RUNS[memo]
     seed_list = list(range(base.seed, base.seed + seeds))
-    res = common.slam_batch(
-        base,
-        seeds,
-        ["dt-rppo"],
-        scenarios=claims_lib.worlds(seed_list),
-        variants=[{"jam_scheme": s} for s in schemes],
-        cache_dir=cache_dir,
-    )
+    res = batch(base, seeds, cache_dir, schemes)
     t0 = time.perf_counter()
     actor = res.policy["actor"]
     ev = claims_lib.evaluate(
