@@ -226,6 +226,7 @@ class SecureUAV(Environment):
         info["ea_reward"] = extras["ea_reward"]
         info["mismatch"] = extras["mismatch"]
         info["bonus"] = extras["bonus"]
+        info["jamming"] = extras["jamming"]
         obs = self.get_obs(new_state, params)
         return obs, new_state, extras["reward"], jnp.asarray(False), info
 
@@ -274,6 +275,8 @@ class SecureUAV(Environment):
             # c(x^(t)|f_t) of (26) at the states this step used; 0 in the real env (RPPO, (27))
             "mismatch": ch_mismatch + ea_mismatch,
             "bonus": self.bonus(ch_mismatch + ea_mismatch, params),
+            # how many UAVs are in jamming mode this slot (psi of (4)): the jamming-power study
+            "jamming": jnp.sum(dec.jam * params.uav_mask),
         }
         return new_state, out, extras
 

@@ -11,7 +11,7 @@ _MODULES = {
     "uav-throughput": "schemes",
     "trajectories": "schemes",
     "num-gus": "sweeps",
-    "jamming-power": "sweeps",
+    "jamming-power": "jamming",
     "twin": "twin",
     "stackelberg": "stackelberg",
     "schemes-budget": "budget",
@@ -42,6 +42,7 @@ SIZES = {
     "stackelberg": ("quick", "full", "long"),
     "schemes-budget": _DECIDED,
     "heads": _DECIDED,
+    "jamming-power": _DECIDED,
 }
 
 

@@ -67,9 +67,11 @@ def evaluate(
     seeds,
     size: str,
     variants: Sequence[dict] | None = None,
+    metrics: Sequence[str] = evaluation.METRICS,
 ) -> dict:
     """Held-out evaluation of runs with per-run ``seeds`` [R] (repeats allowed: a seed's methods
-    or schemes) and optional per-run scenario ``variants`` [R].
+    or schemes) and optional per-run scenario ``variants`` [R], reporting ``metrics`` ("reward"
+    or the env's info keys).
 
     actor: actor parameters with a leading run axis [R, ...]; observation: "partial" (DT methods)
     or "ideal" (Ideal PPO). Run i meets the world of ``seeds[i]`` (under ``variants[i]``) and the
@@ -80,7 +82,15 @@ def evaluate(
     keys = jnp.stack([evaluation.heldout_key(int(s)) for s in seeds])
     acts = evaluation.acts_for(env, env.default_params, pcfg)
     return evaluation.evaluate_batch(
-        env, params, acts, actor, keys, episodes=episodes, episode_length=length, params_axis=0
+        env,
+        params,
+        acts,
+        actor,
+        keys,
+        episodes=episodes,
+        episode_length=length,
+        params_axis=0,
+        metrics=tuple(metrics),
     )
 
 

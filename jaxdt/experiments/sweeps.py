@@ -1,19 +1,12 @@
-"""Scenario sweeps (Fig. "throughput under different schemes"):
+"""Scenario sweep ``num-gus`` (Fig. "throughput under different schemes" (a)): secure
+throughput vs number of GUs (10-50) for Ideal PPO, DT-PPO and DT-RPPO. (Panel (b), jamming
+power, is ``jaxdt.experiments.jamming``.)
 
-* ``num-gus``: secure throughput vs number of GUs (10-50) for Ideal PPO, DT-PPO and DT-RPPO;
-* ``jamming-power``: BS and EA-UAV throughput vs jamming power (18-30 dBm), fixed-jamming vs
-  mode-switching, with no-jamming as the reference.
-
-num-gus: each point trains the method, deploys the final policy in the real env and averages
+Each point trains the method, deploys the final policy in the real env and averages
 over seeds (mean, 95% CI). Ideal PPO trains in the real env, so its GU counts x seeds are one
 compiled ``jaxdt.sweep`` (GUs padded to the largest count), at the DT methods' real-interaction
 budget and at 100x it; DT-PPO and DT-RPPO at one GU count, every seed, are one batched DT-SLAM
 program (the number of GUs fixes shapes, so each count is its own batch), cached on disk.
-
-jamming-power compares jamming schemes, not learning methods: its 3 schemes x 5 powers x seeds
-policies are trained by PPO directly in the real env, all in ONE compiled program
-(``jaxdt.sweep``, sharded over the devices), and each point reports the mean of the last 20% of
-training.
 """
 
 from __future__ import annotations
@@ -93,62 +86,12 @@ def ideal_sweep(
     return res["deployed"], res
 
 
-def jamming_power(name: str, out, quick: bool, seeds: int):
-    values = [18.0, 30.0] if quick else [18.0, 21.0, 24.0, 27.0, 30.0]
-    schemes = ["fixed_jamming", "mode_switching", "no_jamming"]
-    cfg = sweep.SweepConfig(
-        grid={"jam_scheme": schemes, "jamming_power_dbm": values},
-        seeds=seeds,
-        total_timesteps=1600 if quick else 150_000,
-        ppo={
-            "num_envs": 16,
-            "num_steps": 50,
-            "num_minibatches": 4,
-            "hidden_sizes": [32, 32] if quick else [128, 128],
-        },
-    )
-    folder = common.experiment_dir(out, name, quick)
-    mesh = parallel.make_mesh() if len(jax.devices()) > 1 else None
-    # a value's seeds per chunk, cached under OUT/.cache: a killed reproduction keeps them
-    res = sweep.run(cfg, mesh=mesh, cache_dir=pathlib.Path(out) / ".cache" / "sweep")
-    metrics = ("throughput", "eavesdropped", "secure_throughput")
-    lines = {}
-    for scheme in schemes:
-        idx = [i for i, p in enumerate(res["points"]) if p["jam_scheme"] == scheme]
-        lines[scheme] = {
-            m: {"mean": [res[m]["mean"][i] for i in idx], "ci95": [res[m]["ci95"][i] for i in idx]}
-            for m in metrics
-        }
-    result = {
-        "values": values,
-        "field": "jamming_power_dbm",
-        "seeds": seeds,
-        "lines": lines,
-        "trained_by": "PPO in the real env, one compiled sweep (jaxdt.sweep)",
-        "sweep": res,
-        "config": cfg,
-    }
-    titles = {"throughput": f"BS throughput (n={seeds})"}
-    plots.lines_figure(
-        values,
-        lines,
-        metrics,
-        "jamming power (dBm)",
-        folder / f"{name}.png",
-        {m: titles.get(m, f"{m.replace('_', ' ')} (n={seeds})") for m in metrics},
-    )
-    common.save(folder, name, result)
-    return folder
-
-
 def run(
     name: str, out="runs", quick: bool = False, seeds: int | None = None, cached_only: bool = False
 ):
     """cached_only (num-gus): no DT-SLAM training; plot the points whose runs are all in the cache
     (a long run in progress, or one that was stopped) and list the missing ones."""
     seeds = seeds or (1 if quick else 5)
-    if name == "jamming-power":
-        return jamming_power(name, out, quick, seeds)
     slots = 40 if quick else 200
     folder = common.experiment_dir(out, name, quick)
     base = base_config(quick)
