@@ -6,7 +6,7 @@
     jaxdt train --distributed [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxdt evaluate RUN [--slots N]
     jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...] [--no-cache]
-    jaxdt reproduce NAME|all [--quick | --size S] [--seeds N] [--out runs] [--cached-only]
+    jaxdt reproduce NAME|all [--quick | --size S] [--seeds N] [--out runs]
                    [--preset paper]
     jaxdt report [--check]                             # results tables from docs/results/*.json
     jaxdt bench NAME [--quick]
@@ -408,10 +408,6 @@ def cmd_reproduce(args) -> int:
             )
     if args.seeds is not None and args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}: must be >= 1")
-    if args.cached_only and any(n not in experiments.CACHED for n in names):
-        raise UsageError(
-            f"--cached-only works for {list(experiments.CACHED)} only (they cache each run)"
-        )
     if args.preset != "default" and any(n not in experiments.PRESETS for n in names):
         raise UsageError(
             f"--preset {args.preset} works for {list(experiments.PRESETS)} only "
@@ -430,15 +426,12 @@ def cmd_reproduce(args) -> int:
             )
         if args.quick and args.size != "quick":
             raise UsageError(f"--quick and --size {args.size}: give one")
-        if args.cached_only:
-            raise UsageError("--cached-only and --size: num-gus has no named sizes")
     for n in names:
         folder = experiments.run(
             n,
             out=args.out,
             quick=args.quick,
             seeds=args.seeds,
-            cached_only=args.cached_only,
             preset=args.preset,
             size=args.size,
         )
@@ -561,7 +554,7 @@ def _reproduce_epilog() -> str:
         [
             "experiments:",
             _wrapped("", [*experiments.names(), "all"]),
-            f"--cached-only works for: {', '.join(experiments.CACHED)}",
+            "a stopped reproduction resumes from the runs it cached under OUT/.cache",
             "",
             "examples:",
             "  jaxdt reproduce convergence --quick",
@@ -719,18 +712,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--size",
         choices=("quick", "medium", "full", "long"),
         default=None,
-        help="a named size: convergence, kappa and the scheme figures take quick, medium (the "
+        help="a named size: convergence, kappa, num-gus, jamming-power and the scheme figures "
+        "take quick, medium (the "
         "size docs/results was run at) or full; stackelberg quick, full or long (more, shorter "
         "phases); default full",
     )
     r.add_argument("--seeds", type=int, default=None)
     r.add_argument("--out", default="runs")
-    r.add_argument(
-        "--cached-only",
-        action="store_true",
-        help="num-gus: assemble the figure from the DT-SLAM runs already cached under OUT/.cache "
-        "(trains none; the Ideal PPO sweeps, minutes, run if not cached)",
-    )
     r.add_argument(
         "--preset",
         choices=PRESETS,

@@ -39,6 +39,7 @@ _LONG_FIRST = (
     "test_notebooks.py",
     "test_stackelberg.py",
     "test_schemes.py",
+    "test_jamming.py",
     "test_env.py",
     "test_heads.py",
     "test_twin.py",

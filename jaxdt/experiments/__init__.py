@@ -10,7 +10,7 @@ _MODULES = {
     "schemes": "schemes",
     "uav-throughput": "schemes",
     "trajectories": "schemes",
-    "num-gus": "sweeps",
+    "num-gus": "num_gus",
     "jamming-power": "jamming",
     "twin": "twin",
     "stackelberg": "stackelberg",
@@ -22,10 +22,6 @@ _MODULES = {
 
 def names() -> list[str]:
     return list(_MODULES)
-
-
-# experiments whose long runs are cached per run and can be assembled from the cache alone
-CACHED = ("num-gus",)
 
 
 # experiments that take ``preset`` (SlamConfig.preset: "default" or "paper", Table I's learner)
@@ -43,6 +39,7 @@ SIZES = {
     "schemes-budget": _DECIDED,
     "heads": _DECIDED,
     "jamming-power": _DECIDED,
+    "num-gus": _DECIDED,
 }
 
 
@@ -51,7 +48,6 @@ def run(
     out: str | pathlib.Path = "runs",
     quick: bool = False,
     seeds: int | None = None,
-    cached_only: bool = False,
     preset: str = "default",
     size: str | None = None,
 ) -> pathlib.Path:
@@ -78,10 +74,4 @@ def run(
                 f"{list(PRESETS)} take a preset"
             )
         return module.run(name, out=out, quick=quick, seeds=seeds, preset=preset)
-    if cached_only:
-        if name not in CACHED:
-            raise ValueError(
-                f"--cached-only: {name!r} keeps no per-run cache; only {list(CACHED)} do"
-            )
-        return module.run(name, out=out, quick=quick, seeds=seeds, cached_only=True)
     return module.run(name, out=out, quick=quick, seeds=seeds)

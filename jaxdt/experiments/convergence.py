@@ -34,7 +34,6 @@ from jaxdt import evaluation, provenance, runs, slam, stats
 from jaxdt.experiments import claims as claims_lib
 from jaxdt.experiments import common, metrics, plots
 
-LONG = 100  # sweeps.py: its long Ideal PPO run, this many times the DT methods' real budget
 SIZES, EVAL, MIN_SEEDS = claims_lib.SIZES, claims_lib.EVAL, claims_lib.MIN_SEEDS
 claim, worlds, tag = claims_lib.claim, claims_lib.worlds, claims_lib.tag
 METHODS = ("dt-ppo", "dt-rppo", "ideal-ppo", "ideal-ppo-equal-compute")
@@ -194,23 +193,14 @@ def _training(histories: list[dict]) -> dict:
     }
 
 
-def run(
-    name: str = "convergence",
-    out="runs",
-    quick: bool = False,
-    seeds: int | None = None,
-    preset: str = "default",
-    size: str | None = None,
-) -> pathlib.Path:
-    """Train, evaluate and decide; -> the folder with convergence.json (summary and claims),
-    curves.json (per-seed training histories), convergence.csv and convergence.png."""
-    t_start = time.perf_counter()
-    size = size or ("quick" if quick else "full")
-    seeds = seeds or (2 if size == "quick" else MIN_SEEDS)
-    base = base_config(size=size, preset=preset)
-    name_tag = tag(name, preset, size)
-    folder = runs.new_run_dir(out, name_tag)
-    cache = pathlib.Path(out) / ".cache" / name_tag
+def train_methods(base: slam.SlamConfig, seeds: int, size: str, cache) -> tuple[dict, dict, dict]:
+    """Every method of ``METHODS`` at ``base`` on every seed (seed s in world s): DT-PPO and
+    DT-RPPO in one batched program checkpointed every round under ``cache``, Ideal PPO at both
+    budgets one vmapped program each (cached as JSON), each final policy evaluated held out.
+    The convergence experiment runs it once, ``num-gus`` once per number of GUs.
+
+    -> (methods {method: {"eval", "per_seed", "training", "env_steps"}}, histories {method:
+    [per seed]}, wall times {part: s})."""
     seed_list = list(range(base.seed, base.seed + seeds))
     # DT-PPO and DT-RPPO, every seed, in one batched program, checkpointed every round
     dt = common.slam_batch(
@@ -248,6 +238,27 @@ def run(
             "ideal_budget": budget,
         }
         walls[m] = float(res["wall_s"])
+    return methods, histories, walls
+
+
+def run(
+    name: str = "convergence",
+    out="runs",
+    quick: bool = False,
+    seeds: int | None = None,
+    preset: str = "default",
+    size: str | None = None,
+) -> pathlib.Path:
+    """Train, evaluate and decide; -> the folder with convergence.json (summary and claims),
+    curves.json (per-seed training histories), convergence.csv and convergence.png."""
+    t_start = time.perf_counter()
+    size = size or ("quick" if quick else "full")
+    seeds = seeds or (2 if size == "quick" else MIN_SEEDS)
+    base = base_config(size=size, preset=preset)
+    name_tag = tag(name, preset, size)
+    folder = runs.new_run_dir(out, name_tag)
+    cache = pathlib.Path(out) / ".cache" / name_tag
+    methods, histories, walls = train_methods(base, seeds, size, cache)
     episodes, length = EVAL[size]
     config = {
         "size": size,
