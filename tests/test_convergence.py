@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from jaxdt import cli, stats
@@ -203,3 +204,37 @@ def test_the_reproduce_notebook_shows_this_run(result, monkeypatch):
     text = "".join(o.get("text", "") for o in outputs)
     assert all(c["claim"] in text for c in data["claims"]), "verdicts not shown"
     assert sorted(p.name for p in out.iterdir()) == before  # nothing new was run
+
+
+def test_the_twin_experiment_reuses_this_batch_and_decides_its_claims(result, monkeypatch):
+    """``jaxdt reproduce twin`` on the same OUT and size: the convergence batch is not trained
+    again (slam.run is made to fail); DNN twins fitted on the GPR's own samples, per round."""
+    from jaxdt import slam
+    from jaxdt.experiments import twin
+
+    _, out, _ = result
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("the twin experiment trained again")
+
+    monkeypatch.setattr(slam, "run", no_training)
+    folder = twin.run(out=str(out), size="quick")
+    data = json.loads((folder / "twin.json").read_text())
+    assert (folder / "twin.png").stat().st_size > 0
+    for key in ("commit", "versions", "config", "seeds", "wall_s", "claims", "fidelity"):
+        assert key in data, key
+    assert data["seeds"] == 2
+    gpr, dnn = data["twins"]["GPR"], data["twins"]["DNN"]
+    assert dnn["samples"]["values"] == gpr["samples"]["values"]  # the same data, paired
+    assert all(v > 0 for row in dnn["channel_error_db"]["values"] for v in row)
+    assert len(data["claims"]) == 2  # one round: GPR w. Robust vs GPR once, DNN vs GPR
+    for c in data["claims"]:
+        assert set(c) >= set(stats.CLAIM_KEYS) and c["n"] == 2
+        assert c["verdict"] in stats.VERDICTS
+    rob = data["claims"][0]
+    assert rob["direction"] == -1 and rob["a"] == "GPR w. Robust"
+    diff = np.subtract(
+        data["twins"]["GPR w. Robust"]["channel_error_db"]["values"],
+        gpr["channel_error_db"]["values"],
+    )[:, -1]
+    assert rob["diff_mean"] == pytest.approx(float(diff.mean()))

@@ -40,6 +40,7 @@ SIZES = {
     "heads": _DECIDED,
     "jamming-power": _DECIDED,
     "num-gus": _DECIDED,
+    "twin": _DECIDED,
 }
 
 
