@@ -128,6 +128,26 @@ def test_a_batched_run_resumes_exactly(batch, tmp_path):
         slam.run(cfg, num_seeds=2, methods=("dt-rppo",), checkpoint_dir=tmp_path, resume=True)
 
 
+def test_a_batch_resumed_after_its_last_round_refits_its_final_twin(batch):
+    """Resumed from the checkpoint of its last round, a batch trains nothing and returns the
+    same history and policy and a final twin refitted from the kept buffer and hyperparameters
+    (what ``jaxdt reproduce twin`` reads after ``convergence`` filled the cache)."""
+    res, _, ckpt = batch
+    cfg = slam.SlamConfig(method="dt-rppo", **{**TINY, "rounds": 3})
+    again = slam.run(
+        cfg, num_seeds=2, methods=("dt-ppo", "dt-rppo"), checkpoint_dir=ckpt, resume=True
+    )
+    for k in res.history:
+        np.testing.assert_allclose(again.history[k], res.history[k], rtol=1e-6, err_msg=k)
+    assert again.twin is not None
+    np.testing.assert_allclose(np.asarray(again.twin.kappa), np.asarray(res.twin.kappa))
+    # the refit starts at the last fit's optimum: the same channel map up to the optimiser's
+    # tolerance (dB)
+    np.testing.assert_allclose(
+        np.asarray(again.twin.channel.mean_db), np.asarray(res.twin.channel.mean_db), atol=0.05
+    )
+
+
 def test_static_scenario_fields_cannot_vary_along_the_batch():
     with pytest.raises(ValueError, match="num_gus"):
         slam.run(slam.SlamConfig(**TINY), num_seeds=2, scenarios=[{}, {"num_gus": 7}])

@@ -374,6 +374,25 @@ def run_batch(
         _print(
             cfg, f"[{cfg.method}] resumed after round {first}/{cfg.rounds} from {checkpoint_dir}"
         )
+
+    def refit(buf, counts, warm):
+        """The twins of every run from their buffers and demand counts, warm-started from the
+        previous fit's hyperparameters where there is one. -> (twin, warm (host), samples)."""
+        with jax.enable_x64(True):
+            args = (buf, counts, prior) if warm is None else (buf, counts, prior, warm)
+            if fit_batching == "vmap":
+                out = prog["fit_cold" if warm is None else "fit_warm"](*place.put(args))
+                twin, warm, samples = place.get(_block(out))
+            else:
+                # "runs": the single-run program once per run, dispatched back to back. On XLA's
+                # CPU backend the L-BFGS while loops run many times slower batched (vmap) or
+                # inside a scan (lax.map) than as a program of their own (docs/PERFORMANCE.md,
+                # "Batched seeds"), so the fit is the one phase that is not one batched program.
+                one = prog["fit_one_cold" if warm is None else "fit_one_warm"]
+                outs = [one(*jax.tree.map(lambda a, i=i: a[i], args)) for i in range(size)]
+                twin, warm, samples = _block(_stack(outs))
+            return twin, twin_fit.warm_to_host(warm), samples
+
     z = real_env.cfg.num_uavs
     bar = tqdm(
         total=cfg.rounds,
@@ -404,20 +423,7 @@ def run_batch(
         env_state, buf, counts, metrics = place.get(_block(dep))
         t1 = time.perf_counter()
         # 2. intra-DT update: refit the GPRs, the demand posterior
-        with jax.enable_x64(True):
-            args = (buf, counts, prior) if warm is None else (buf, counts, prior, warm)
-            if fit_batching == "vmap":
-                out = prog["fit_cold" if warm is None else "fit_warm"](*place.put(args))
-                twin, warm, samples = place.get(_block(out))
-            else:
-                # "runs": the single-run program once per run, dispatched back to back. On XLA's
-                # CPU backend the L-BFGS while loops run many times slower batched (vmap) or
-                # inside a scan (lax.map) than as a program of their own (docs/PERFORMANCE.md,
-                # "Batched seeds"), so the fit is the one phase that is not one batched program.
-                one = prog["fit_one_cold" if warm is None else "fit_one_warm"]
-                outs = [one(*jax.tree.map(lambda a, i=i: a[i], args)) for i in range(size)]
-                twin, warm, samples = _block(_stack(outs))
-            warm = twin_fit.warm_to_host(warm)
+        twin, warm, samples = refit(buf, counts, warm)
         if cfg.bonus_scale == "reward":  # c on r_c's scale: r_ref / c_ref per run [I-22]
             scale = prog["scale"](jnp.asarray(metrics["reward"]), twin.prior_mismatch)
         else:
@@ -489,6 +495,12 @@ def run_batch(
         if callback is not None:
             callback(r, row)
     bar.close()
+    if twin is None and first > 0:
+        # resumed after its last round: the checkpoint keeps the data and the last fit's
+        # hyperparameters, not the twin, so the final twin is refitted from them (warm-started at
+        # the last fit's optimum; its bonus scale is not kept: 1)
+        twin, _, _ = refit(state.buffer, state.counts, warm)
+        twin = twin.replace(kappa=run_kappas, bonus_scale=jnp.ones((size,), jnp.float32))
     hist = {"interactions": np.asarray(history["interactions"], np.int64)}
     for k in HISTORY_KEYS:
         hist[k] = np.stack(history[k], axis=1) if history[k] else np.zeros((size, 0))
