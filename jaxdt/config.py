@@ -23,6 +23,7 @@ from jaxdt.validation import check, check_keys, in_range, interval, is_int, is_n
 JAM_SCHEMES = ("mode_switching", "fixed_jamming", "no_jamming")
 FOLLOWERS = ("best_response", "static", "patrol", "follow_nearest", "learned")
 OBSERVATIONS = ("partial", "ideal")
+ASSOCIATIONS = ("per_gu", "schedule")  # the association head: envs.actions [I-24]
 
 _INF = math.inf
 
@@ -90,6 +91,10 @@ class ScenarioConfig:
     # --- observation -----------------------------------------------------------------------------
     observation: str = "partial"  # "ideal" adds true GU queues and arrival rates (Ideal PPO)
     rate_scale: float = 20.0  # Mbit/s used to normalise rates in the observation
+    # --- action space ----------------------------------------------------------------------------
+    # "per_gu": one choice per GU (idle or a UAV); "schedule": one choice per UAV (idle or a GU),
+    # Sigma_q x_{q,z} <= 1, the literal reading of (3) [I-24]
+    association: str = "per_gu"
 
     def __post_init__(self):
         for f in fields(self):
@@ -299,6 +304,7 @@ _RULES = {
     "num_hotspots": _range(1, 16, integer=True),
     "observation": _choice(OBSERVATIONS),
     "rate_scale": _range(0.0, 1e6, lo_open=True),
+    "association": _choice(ASSOCIATIONS),
 }
 
 assert set(_RULES) == {f.name for f in fields(ScenarioConfig)}, "every field needs a rule"

@@ -235,6 +235,58 @@ def test_arbitrary_integer_actions_still_decode_to_valid_ones(move, mode, hop, a
     assert (step <= np.sqrt(2) * 100.0 + 1e-3).all()
 
 
+SCHEDULE = {"association": "schedule"}
+
+
+@SETTINGS
+@given(
+    mode=st.lists(st.integers(0, 1), min_size=3, max_size=3),
+    schedule=st.lists(st.integers(-3, 40), min_size=3, max_size=3),
+)
+def test_a_per_uav_schedule_serves_at_most_one_gu_per_uav_and_one_uav_per_gu(mode, schedule):
+    """association="schedule" [I-24]: UAV z serves GU schedule[z]-1 (0 = idle), Sigma_q x <= 1
+    per UAV and (1) per GU; a GU picked twice goes to the lowest-indexed UAV; jammers serve
+    nobody (3)."""
+    c = compiled(**SCHEDULE)
+    action = {
+        "move": jnp.zeros((3, 2)),
+        "mode": jnp.asarray(mode, jnp.int32),
+        "next_hop": jnp.zeros(3, jnp.int32),
+        "schedule": jnp.asarray(schedule, jnp.int32),
+    }
+    dec = jax.jit(actions.decode)(action, c["params"])
+    _check_constraints(dec, 30, 3)
+    x = np.asarray(dec.x)
+    assert (x.sum(0) <= 1).all()  # each UAV at most one GU
+    taken = set()
+    for z, k in enumerate(np.clip(schedule, 0, 30)):
+        expect = np.zeros(30)
+        if k > 0 and not mode[z] and k not in taken:
+            expect[k - 1] = 1.0
+            taken.add(k)
+        np.testing.assert_array_equal(x[:, z], expect, err_msg=f"UAV {z}")
+
+
+def test_the_schedule_head_is_the_action_space_and_mask_of_its_env():
+    c = compiled(**SCHEDULE)
+    env, params = c["env"], c["params"]
+    space = env.action_space(params)
+    assert "assoc" not in space.spaces and space.spaces["schedule"].nvec.tolist() == [31] * 3
+    action = c["sample"](jax.random.PRNGKey(0))
+    assert bool(space.contains(action))
+    obs, state = c["reset"](jax.random.PRNGKey(1), params)
+    *_, reward, _, _, info = c["step"](jax.random.PRNGKey(2), state, action, params)
+    assert np.isfinite(float(reward)) and float(info["collected"]) >= 0.0
+    # padding: a padded GU cannot be scheduled, a padded UAV schedules nobody [I-18]
+    padded = params.replace(
+        gu_mask=params.gu_mask.at[-4:].set(0.0), uav_mask=params.uav_mask.at[-1].set(0.0)
+    )
+    mask = np.asarray(env.action_mask(state, padded)["schedule"])
+    assert mask.shape == (3, 31)
+    assert mask[:2, :27].all() and not mask[:2, 27:].any()
+    assert mask[2].tolist() == [True] + [False] * 30
+
+
 # --- conservation and rates, per step, from random states ------------------------------------
 
 

@@ -85,6 +85,8 @@ GROUPS = {
     "nearest": dict(num_gus=12, num_uavs=2, follower="follow_nearest", shadow_features=16, num_hotspots=2),
     "br-coarse": dict(num_gus=6, num_uavs=4, follower="best_response", ea_rings=1, ea_angles=5,
                       ea_refine=False, shadow_features=5, num_hotspots=1),
+    "schedule": dict(num_gus=8, num_uavs=3, follower="best_response", ea_rings=1, ea_angles=5,
+                     shadow_features=5, num_hotspots=1, association="schedule"),
 }  # fmt: skip
 SCENARIOS_PER_GROUP = {
     "tiny-static": 5,
@@ -92,6 +94,7 @@ SCENARIOS_PER_GROUP = {
     "br-refine": 4,
     "nearest": 4,
     "br-coarse": 4,
+    "schedule": 3,
 }
 CASES = [(g, i) for g in GROUPS for i in range(SCENARIOS_PER_GROUP[g])]
 

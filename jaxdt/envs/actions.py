@@ -6,7 +6,14 @@ An action is a dict:
   mode:     [Z] int in {0, 1}: 1 = jamming (psi_z)
   next_hop: [Z] int in 0 .. Z-1: 0 = the BS, k >= 1 = the k-th other UAV (UAVs other than z,
             in index order), i.e. a node of F \\ {z}
-  assoc:    [Q] int in 0 .. Z: 0 = idle, k >= 1 = UAV k-1
+  assoc:    [Q] int in 0 .. Z: 0 = idle, k >= 1 = UAV k-1 (``association="per_gu"``, default)
+  schedule: [Z] int in 0 .. Q: 0 = idle, k >= 1 = GU k-1 (``association="schedule"``, in place
+            of ``assoc``): each UAV serves at most one GU per slot, Sigma_q x_{q,z} <= 1, the
+            literal reading of (3). A categorical per UAV can put all its mass on one GU, so a
+            deterministic schedule is one of its policies [I-24]
+
+Which of ``assoc`` / ``schedule`` an action holds is its structure (a pytree key), so ``decode``
+needs no flag.
 """
 
 from __future__ import annotations
@@ -33,12 +40,16 @@ class Decoded:
 
 def action_space(cfg: ScenarioConfig) -> spaces.Dict:
     z, q = cfg.num_uavs, cfg.num_gus
+    if cfg.association == "schedule":
+        association = {"schedule": spaces.MultiDiscrete([q + 1] * z)}
+    else:
+        association = {"assoc": spaces.MultiDiscrete([z + 1] * q)}
     return spaces.Dict(
         {
             "move": spaces.Box(-1.0, 1.0, (z, 2)),
             "mode": spaces.MultiDiscrete([2] * z),
             "next_hop": spaces.MultiDiscrete([z] * z),  # |F \ {z}| = Z
-            "assoc": spaces.MultiDiscrete([z + 1] * q),
+            **association,
         }
     )
 
@@ -64,11 +75,24 @@ def jamming_modes(mode: jax.Array, params: EnvParams) -> jax.Array:
     )
 
 
+def _scheduled(schedule: jax.Array, serving: jax.Array, num_gus: int) -> jax.Array:
+    """schedule [Z] (0 = idle, k >= 1 = GU k-1), serving [Z] 0/1 -> x [Q, Z] 0/1 with at most
+    one UAV per GU (1): where several serving UAVs pick the same GU, the lowest-indexed one
+    serves it and the others idle; a jamming or padded UAV's pick takes nothing [I-24]. (A UAV
+    that then idles is not reassigned: the policy chose a GU, not a rank.)"""
+    gu = jnp.clip(schedule, 0, num_gus)
+    picked = (jnp.arange(1, num_gus + 1)[:, None] == gu[None, :]).astype(jnp.float32)
+    picked = picked * serving[None, :]  # [Q, Z]
+    earlier = jnp.cumsum(picked, axis=1) - picked  # UAVs before z that picked the same GU
+    return picked * (earlier == 0)
+
+
 def decode(action: dict, params: EnvParams) -> Decoded:
     """Map any action of the space to one that satisfies (1)-(3).
 
     - a jamming UAV collects nothing, forwards nothing and receives no relayed data (3);
-    - each GU has at most one UAV (1), by the categorical encoding;
+    - each GU has at most one UAV (1), by the per-GU categorical encoding, or under the per-UAV
+      schedule by serving a GU picked twice from the lowest-indexed UAV [I-24];
     - each UAV has at most one next hop (1); a next hop that is jamming is replaced by the BS,
       which is always a valid receiver [I-11];
     - a padded UAV (``params.uav_mask`` 0) neither moves, jams, collects nor forwards, and a
@@ -80,10 +104,12 @@ def decode(action: dict, params: EnvParams) -> Decoded:
     jam = jamming_modes(action["mode"], params) * active
     serving = (1.0 - jam) * active
     # associations (1), (3)
-    assoc = jnp.clip(action["assoc"], 0, z_count)
-    x = (assoc[:, None] == jnp.arange(1, z_count + 1)[None, :]).astype(jnp.float32) * serving[
-        None, :
-    ]
+    if "schedule" in action:
+        x = _scheduled(action["schedule"], serving, params.gu_mask.shape[0])
+    else:
+        assoc = jnp.clip(action["assoc"], 0, z_count)
+        x = (assoc[:, None] == jnp.arange(1, z_count + 1)[None, :]).astype(jnp.float32)
+        x = x * serving[None, :]
     # next hops (1), (3)
     table = other_uav_table(z_count)
     hop = jnp.clip(action["next_hop"], 0, z_count - 1)
@@ -99,12 +125,14 @@ def decode(action: dict, params: EnvParams) -> Decoded:
     return Decoded(step=step, jam=jam, x=x, phi=phi)
 
 
-def action_mask(params: EnvParams) -> dict:
+def action_mask(params: EnvParams, association: str = "per_gu") -> dict:
     """Masks of the categorical heads that rule out choices padding makes meaningless [I-18]:
     a padded GU's association and a padded UAV's mode and next hop are fixed to 0, and nobody
-    associates with or forwards to a padded UAV. All True without padding.
+    associates with or forwards to a padded UAV (nor schedules a padded GU). All True without
+    padding. ``association``: the scenario's (``ScenarioConfig.association``).
 
-    -> {"mode": [Z, 2], "next_hop": [Z, Z], "assoc": [Q, Z + 1]} bool (``jaxdt.rl.distributions``).
+    -> {"mode": [Z, 2], "next_hop": [Z, Z], "assoc": [Q, Z + 1] | "schedule": [Z, Q + 1]} bool
+    (``jaxdt.rl.distributions``).
     """
     uav = params.uav_mask > 0
     gu = params.gu_mask > 0
@@ -115,5 +143,10 @@ def action_mask(params: EnvParams) -> dict:
     table = other_uav_table(z_count)
     exists = jnp.concatenate([jnp.ones((1,), bool), uav])  # [F]
     next_hop = jnp.where(uav[:, None], exists[table], first[None, :z_count])
+    if association == "schedule":
+        scheduled = jnp.concatenate([jnp.ones((1,), bool), gu])  # [Q+1]: idle or a real GU
+        first_gu = jnp.arange(gu.shape[0] + 1) == 0
+        schedule = jnp.where(uav[:, None], scheduled[None, :], first_gu[None, :])
+        return {"mode": mode, "next_hop": next_hop, "schedule": schedule}
     assoc = jnp.where(gu[:, None], exists[None, :], first[None, :])
     return {"mode": mode, "next_hop": next_hop, "assoc": assoc}

@@ -39,7 +39,7 @@ INFO_KEYS = (
 # a table: one row per line reads better than one item per line
 STATIC_FIELDS = (
     "num_gus", "num_uavs", "follower", "ea_rings", "ea_angles", "ea_refine", "shadow_features",
-    "num_hotspots", "observation",
+    "num_hotspots", "observation", "association",
 )  # fmt: skip
 
 
@@ -124,7 +124,7 @@ class SecureUAV(Environment):
         """Masks of the categorical heads (``ppo.make_train(action_mask_fn=env.action_mask)``):
         what GU/UAV padding makes meaningless is ruled out; all True without padding."""
         del state
-        return actions.action_mask(params)
+        return actions.action_mask(params, self.cfg.association)
 
     def observation_space(self, params: EnvParams | None = None) -> spaces.Box:
         return spaces.Box(-jnp.inf, jnp.inf, (self.obs_size,))

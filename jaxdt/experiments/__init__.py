@@ -17,6 +17,7 @@ _MODULES = {
     "schemes-budget": "budget",
     "kappa": "kappa",
     "heads": "heads",
+    "association": "association",
 }
 
 
@@ -41,6 +42,7 @@ SIZES = {
     "jamming-power": _DECIDED,
     "num-gus": _DECIDED,
     "twin": _DECIDED,
+    "association": _DECIDED,
 }
 
 

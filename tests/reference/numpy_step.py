@@ -11,7 +11,7 @@ Written from the paper (``shared/paper/dt-slam-uav-secure.tex``, Sections III-IV
   state:  ``time`` [], ``uav_pos`` [Z, 2], ``ea_pos`` [2], ``queue`` [Q] W_q(t) (Mbit),
           ``buffer`` [Z] D_z(t) (Mbit) and the hidden world ``gu_pos`` [Q, 2],
           ``shadow_freqs`` [M, 2] (rad/m), ``shadow_coefs`` [Q, 2M] (dB), ``hotspots`` [2, H, 2].
-  action: ``move`` [Z, 2], ``mode`` [Z], ``next_hop`` [Z], ``assoc`` [Q].
+  action: ``move`` [Z, 2], ``mode`` [Z], ``next_hop`` [Z], ``assoc`` [Q] or ``schedule`` [Z].
   exo:    ``fading_uav`` [Q, Z, 2], ``fading_ea`` [Q, 2] (standard normals of the Rician NLoS
           term), ``arrivals`` [Q] (Mbit, d_q of (12)).
 
@@ -196,10 +196,16 @@ def decode_action(cfg: dict, action: dict) -> dict:
     step = move * cfg["v_max"] * cfg["t_fly"]
     psi = jamming_modes(cfg, np.asarray(action["mode"]))
     x = np.zeros((q_count, z_count))
-    for q in range(q_count):
-        k = int(np.clip(int(action["assoc"][q]), 0, z_count))
-        if k >= 1 and psi[k - 1] == 0.0:
-            x[q, k - 1] = 1.0
+    if "schedule" in action:  # [I-24]: UAV z serves GU k-1; a GU picked twice: the first UAV
+        for z in range(z_count):
+            k = int(np.clip(int(action["schedule"][z]), 0, q_count))
+            if k >= 1 and psi[z] == 0.0 and x[k - 1].sum() == 0.0:
+                x[k - 1, z] = 1.0
+    else:
+        for q in range(q_count):
+            k = int(np.clip(int(action["assoc"][q]), 0, z_count))
+            if k >= 1 and psi[k - 1] == 0.0:
+                x[q, k - 1] = 1.0
     phi = np.zeros((z_count, z_count + 1))
     for z in range(z_count):
         if psi[z] == 1.0:

@@ -1,0 +1,209 @@
+"""A policy that schedules (issue #21, item 5): the per-UAV association head against the per-GU
+one, under the jamming schemes.
+
+Today's association head is one categorical per GU (idle or a UAV). Independent per-GU choices
+cannot express a coordinated schedule, and the greedy policy (every head at its mode) of a
+jamming scheme collapses: with the association alone at its mode the reward falls to about 0
+(``heads``). ``ScenarioConfig.association = "schedule"`` gives each UAV one categorical over the
+GUs (idle or GU q), the literal reading of (3), Sigma_q x_{q,z} <= 1 [I-24]: a deterministic
+schedule is then one of the policy's own modes.
+
+``association`` trains DT-RPPO under mode switching and fixed jamming with each head (the head
+fixes the action's shape, so one batched program per head; the scheme is data, a variant), on
+the same seeds, worlds, keys and initial networks other than the head, evaluates every final
+policy held out (``claims.evaluate``: greedy and sampled) and decides, paired over seeds:
+
+- the schedule head above the per-GU head (reward per slot), per scheme and action mode: the
+  issue's "keep it if it learns better policies (greedy and sampled)";
+- its greedy policy losing less to its sampled one: (greedy - sampled) under the schedule head
+  minus the same under the per-GU head, per scheme;
+- mode switching above fixed jamming under the schedule head (the paper's ordering).
+
+Each head's batch checkpoints every round under ``OUT/.cache/association[-size]``, so a
+stopped run resumes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import time
+
+import numpy as np
+
+from jaxdt import evaluation, provenance
+from jaxdt.config import ASSOCIATIONS
+from jaxdt.experiments import claims as claims_lib
+from jaxdt.experiments import common, plots, schemes
+
+NAME = "association"
+PAIR = ("mode_switching", "fixed_jamming")
+METRICS = ("reward", "secure_throughput", "eavesdropped", "throughput")
+HEAD_TEXT = {"per_gu": "per-GU head", "schedule": "schedule head"}
+HEAD_COLORS = {"per_gu": "tab:blue", "schedule": "tab:purple"}
+
+
+def label(scheme: str, head: str) -> str:
+    """The result's method key: ``"mode_switching@schedule"``."""
+    return f"{scheme}@{head}"
+
+
+def head_config(base, head: str):
+    """The size's DT-RPPO run with association head ``head`` (nothing else)."""
+    return dataclasses.replace(base, scenario={**base.scenario, "association": head})
+
+
+def train_and_evaluate(base, seeds: int, size: str, cache_dir) -> dict:
+    """MS and FJ x seeds under each head (``schemes.train_and_evaluate``, one batch per head).
+    -> {"seeds", "eval": {label: {metric: {mode: [S]}}}, "jamming": {label: summary},
+    "wall_s": {"HEAD/part": s}}."""
+    out: dict = {"eval": {}, "jamming": {}, "wall_s": {}}
+    for head in ASSOCIATIONS:
+        res = schemes.train_and_evaluate(
+            head_config(base, head), seeds, size, cache_dir, schemes=PAIR
+        )
+        out["seeds"] = res["seeds"]
+        for s in PAIR:
+            out["eval"][label(s, head)] = {m: res["eval"][s][m] for m in METRICS}
+            out["jamming"][label(s, head)] = schemes.jamming_summary(res["jamming"][s])
+        out["wall_s"].update({f"{head}/{k}": v for k, v in res["wall_s"].items()})
+    return out
+
+
+def _gap(ev: dict, lab: str) -> np.ndarray:
+    """greedy - sampled reward per slot, per seed [S]."""
+    r = ev[lab]["reward"]
+    return np.asarray(r["greedy"], float) - np.asarray(r["sampled"], float)
+
+
+def claims(ev: dict) -> list[dict]:
+    """The decided differences above, paired over seeds."""
+    out = []
+    what = "reward per slot"
+    for s in PAIR:
+        short = schemes.SHORT[s]
+        for mode in evaluation.MODES:
+            out.append(
+                claims_lib.claim(
+                    ev[label(s, "schedule")]["reward"][mode],
+                    ev[label(s, "per_gu")]["reward"][mode],
+                    text=f"{short}: the schedule head above the per-GU head ({mode})",
+                    paper="(not in the paper: a head that can schedule, issue #21 item 5)",
+                    a=label(s, "schedule"),
+                    b=label(s, "per_gu"),
+                    metric=f"{what} ({mode}, held-out)",
+                    direction=+1,
+                )
+            )
+        out.append(
+            claims_lib.claim(
+                _gap(ev, label(s, "schedule")),
+                _gap(ev, label(s, "per_gu")),
+                text=f"{short}: the schedule head's greedy policy loses less to its sampled one",
+                paper="(not in the paper: the greedy collapse of the per-GU head)",
+                a=f"greedy - sampled, {label(s, 'schedule')}",
+                b=f"greedy - sampled, {label(s, 'per_gu')}",
+                metric=f"greedy - sampled {what} (held-out)",
+                direction=+1,
+            )
+        )
+    for mode in evaluation.MODES:
+        out.append(
+            claims_lib.claim(
+                ev[label("mode_switching", "schedule")]["reward"][mode],
+                ev[label("fixed_jamming", "schedule")]["reward"][mode],
+                text=f"schedule head: mode switching above fixed jamming ({mode})",
+                paper="mode switching best",
+                a=label("mode_switching", "schedule"),
+                b=label("fixed_jamming", "schedule"),
+                metric=f"{what} ({mode}, held-out)",
+                direction=+1,
+            )
+        )
+    return out
+
+
+def figure(ev: dict, seeds: int, path: pathlib.Path) -> pathlib.Path:
+    """Held-out reward and secure throughput per scheme and head, greedy and sampled bars."""
+    panels = (("reward", "reward per slot"), ("secure_throughput", "secure throughput (Mbit/slot)"))
+    fig, axes = plots.figure(len(panels), figsize=(11, 4.5))
+    width = 0.2
+    for ax, (metric, ylabel) in zip(axes, panels):
+        x = np.arange(len(PAIR), dtype=float)
+        bars = [(h, m) for h in ASSOCIATIONS for m in evaluation.MODES]
+        for i, (head, mode) in enumerate(bars):
+            cis = [claims_lib.ci(ev[label(s, head)][metric][mode]) for s in PAIR]
+            ax.bar(
+                x + (i - (len(bars) - 1) / 2) * width,
+                [c["mean"] for c in cis],
+                width,
+                yerr=[c["ci95"] or 0.0 for c in cis],
+                capsize=3,
+                color=HEAD_COLORS[head],
+                alpha=1.0 if mode == "greedy" else 0.5,
+                label=f"{HEAD_TEXT[head]}, {mode}",
+            )
+        ax.set_xticks(x, [schemes.SHORT[s] for s in PAIR])
+        ax.axhline(0.0, color="k", linewidth=0.5)
+        ax.set(xlabel="jamming scheme", ylabel=f"held-out {ylabel}")
+        ax.set_title(f"{ylabel}, mean ± 95% CI (n={seeds})", fontsize=9)
+        ax.legend(fontsize=7)
+    return plots.save(fig, path, dpi=120)
+
+
+def run(
+    name: str = NAME,
+    out="runs",
+    quick: bool = False,
+    seeds: int | None = None,
+    size: str | None = None,
+) -> pathlib.Path:
+    """Train (or resume) both heads, evaluate, decide; write NAME.json and NAME.png."""
+    t_start = time.perf_counter()
+    size = claims_lib.check_size(size or ("quick" if quick else "full"))
+    seeds = seeds or (2 if size == "quick" else claims_lib.MIN_SEEDS // 2)
+    base = schemes.base_config(size=size)
+    folder = common.experiment_dir(out, claims_lib.tag(name, "default", size), False)
+    cache = pathlib.Path(out) / ".cache" / claims_lib.tag(name, "default", size)
+    trained = train_and_evaluate(base, seeds, size, cache)
+    ev = trained["eval"]
+    result: dict = {
+        "experiment": claims_lib.tag(name, "default", size),
+        "eval_metric": "reward",
+        "heads": list(ASSOCIATIONS),
+    }
+    result["methods"] = {
+        lab: {
+            "eval": claims_lib.eval_entry(ev[lab]["reward"]),
+            "per_seed": {"seeds": trained["seeds"], **ev[lab]["reward"]},
+            **{m: claims_lib.eval_entry(ev[lab][m]) for m in METRICS if m != "reward"},
+            "jamming_per_uav": trained["jamming"][lab],
+        }
+        for lab in ev
+    }
+    result["claims"] = claims(ev)
+    figure(ev, seeds, folder / f"{name}.png")
+    walls = dict(trained["wall_s"])
+    total = time.perf_counter() - t_start
+    result["wall_s_by_part"] = walls
+    result["wall_s_this_process"] = total
+    config = {
+        "size": size,
+        "slam": base,
+        "heads": {h: head_config(base, h).scenario for h in ASSOCIATIONS},
+        "twin_learner": base.twin_learner(),
+        "evaluation": {
+            "episodes": claims_lib.EVAL[size][0],
+            "episode_length": claims_lib.EVAL[size][1] or base.scenario_config().episode_length,
+            "key": "evaluation.heldout_key(seed)",
+        },
+        "worlds": "seed s runs in world_seed = s for every scheme and head",
+    }
+    wall = sum(walls.values()) + max(0.0, total - sum(walls.values()))
+    result = provenance.stamp(result, config, seeds, wall)
+    common.save(folder, name, result)
+    claims_lib.print_claims(result)
+    return folder
+
+
+__all__ = ["HEAD_TEXT", "METRICS", "NAME", "PAIR", "claims", "head_config", "label", "run"]
