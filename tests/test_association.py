@@ -25,9 +25,10 @@ def _fake(monkeypatch, schedule_offset: float):
     noise = np.random.default_rng(1)
     scheme_offset = {"mode_switching": 0.5, "fixed_jamming": 0.0}
 
-    def train_and_evaluate(cfg, seeds, size, cache_dir, schemes=schemes.SCHEMES):
+    def train_and_evaluate(cfg, seeds, size, cache_dir, schemes=schemes.SCHEMES, metrics=()):
         head = cfg.scenario["association"]
         calls.append((head, seeds, size, tuple(schemes)))
+        assert tuple(metrics) == association.METRICS
         ev, jam = {}, {}
         for s in schemes:
             base = world + scheme_offset[s] + (schedule_offset if head == "schedule" else 0.0)

@@ -81,6 +81,27 @@ def test_render_is_deterministic_with_fixed_decimals(docs):
     assert "| dt-rppo | 4.250 ± 0.125 | 4.000 ± 0.500 | 4.250 ± 0.125 |" in full
 
 
+def test_a_claims_greedy_and_sampled_decisions_share_one_readme_row():
+    b = [4.0, 4.2, 3.9, 4.1]
+    up = [x + 0.3 + 0.01 * i for i, x in enumerate(b)]
+    down = [x - 0.3 - 0.01 * i for i, x in enumerate(b)]
+    claims = [
+        {
+            **stats.paired(
+                a, b, claim=f"A above B ({m})", metric="m", a_name="A", b_name="B", direction=+1
+            ),
+            "paper": "A > B",
+        }
+        for a, m in ((up, "greedy"), (down, "sampled"))
+    ] + [{**stats.paired(up, b, claim="alone", metric="m", a_name="A", b_name="B"), "paper": "p"}]
+    table = report.render_readme([("run", {**_result(), "claims": claims})]).splitlines()
+    assert len(table) == 2 + 2  # the two modes of "A above B" in one row, then "alone"
+    row = table[2]
+    assert row.startswith("| run | A above B | A > B | A − B: greedy: +0.315 ± ")
+    assert "; sampled: -0.315 ± " in row and "| greedy: reproduced; sampled: contradicted |" in row
+    assert table[3].startswith("| run | alone | p | A − B: +0.315 ± ")
+
+
 def test_write_then_check_passes_and_an_edit_fails(docs):
     readme, results_md, results = docs
     assert report.check(readme, results_md, results)  # "old" and an empty block disagree

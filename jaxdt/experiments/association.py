@@ -38,7 +38,10 @@ from jaxdt.experiments import common, plots, schemes
 
 NAME = "association"
 PAIR = ("mode_switching", "fixed_jamming")
-METRICS = ("reward", "secure_throughput", "eavesdropped", "throughput")
+# the protocol's metrics, then what a schedule does to the GUs' data (info keys, per slot)
+METRICS = (
+    "reward", "secure_throughput", "eavesdropped", "throughput", "collected", "dropped", "queued",
+)  # fmt: skip
 HEAD_TEXT = {"per_gu": "per-GU head", "schedule": "schedule head"}
 HEAD_COLORS = {"per_gu": "tab:blue", "schedule": "tab:purple"}
 
@@ -60,7 +63,7 @@ def train_and_evaluate(base, seeds: int, size: str, cache_dir) -> dict:
     out: dict = {"eval": {}, "jamming": {}, "wall_s": {}}
     for head in ASSOCIATIONS:
         res = schemes.train_and_evaluate(
-            head_config(base, head), seeds, size, cache_dir, schemes=PAIR
+            head_config(base, head), seeds, size, cache_dir, schemes=PAIR, metrics=METRICS
         )
         out["seeds"] = res["seeds"]
         for s in PAIR:
@@ -124,9 +127,14 @@ def claims(ev: dict) -> list[dict]:
 
 
 def figure(ev: dict, seeds: int, path: pathlib.Path) -> pathlib.Path:
-    """Held-out reward and secure throughput per scheme and head, greedy and sampled bars."""
-    panels = (("reward", "reward per slot"), ("secure_throughput", "secure throughput (Mbit/slot)"))
-    fig, axes = plots.figure(len(panels), figsize=(11, 4.5))
+    """Held-out reward, secure throughput and data collected per scheme and head, greedy and
+    sampled bars."""
+    panels = (
+        ("reward", "reward per slot"),
+        ("secure_throughput", "secure throughput (Mbit/slot)"),
+        ("collected", "collected from the GUs (Mbit/slot)"),
+    )
+    fig, axes = plots.figure(len(panels), figsize=(16, 4.5))
     width = 0.2
     for ax, (metric, ylabel) in zip(axes, panels):
         x = np.arange(len(PAIR), dtype=float)

@@ -136,24 +136,46 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[str]]) -> list[str]:
 
 
 # --- rendering ----------------------------------------------------------------------------------
+MODE_SUFFIXES = (" (greedy)", " (sampled)")  # a claim decided under each action mode
+
+
+def _by_claim(claims: list[dict]) -> list[tuple[str, list[tuple[str | None, dict]]]]:
+    """Claims grouped by their text less the action mode, in first-appearance order:
+    -> [(text, [(mode or None, claim)])]."""
+    groups: dict[str, list] = {}
+    for c in claims:
+        text, mode = str(c.get("claim", "")), None
+        for suffix in MODE_SUFFIXES:
+            if text.endswith(suffix):
+                text, mode = text[: -len(suffix)], suffix.strip(" ()")
+        groups.setdefault(text, []).append((mode, c))
+    return list(groups.items())
+
+
 def render_readme(results: list[tuple[str, dict]]) -> str:
-    """The README table: one row per claim of every result file, in file then claim order;
+    """The README table: one row per claim of every result file, in file then claim order, its
+    greedy and sampled decisions side by side in one row (the same a, b and paper statement);
     the first column names the run (experiment, preset and size), since two runs of one
     experiment (say, the default and the paper's learning settings) make the same claims."""
     rows = []
     for name, data in results:
         if str(data.get("experiment", name)).startswith(DIAGNOSTICS):
             continue
-        for c in data.get("claims", []):
-            d = _decimals(data, c)
+        for text, group in _by_claim(data.get("claims", [])):
+            first = group[0][1]
+            prefix = lambda mode: f"{mode}: " if mode else ""  # noqa: E731
+            diffs = "; ".join(prefix(mode) + diff_cell(c, _decimals(data, c)) for mode, c in group)
+            verdicts = "; ".join(
+                prefix(mode) + verdict_cell(c, _decimals(data, c)) for mode, c in group
+            )
             rows.append(
                 [
                     name,
-                    c.get("claim", ""),
-                    c.get("paper", ""),
-                    f"{c.get('a', '')} − {c.get('b', '')}: {diff_cell(c, d)}",
-                    str(c.get("n", "")),
-                    verdict_cell(c, d),
+                    text,
+                    first.get("paper", ""),
+                    f"{first.get('a', '')} − {first.get('b', '')}: {diffs}",
+                    "/".join(dict.fromkeys(str(c.get("n", "")) for _, c in group)),
+                    verdicts,
                     f"`{short_commit(data)}`",
                 ]
             )

@@ -70,17 +70,23 @@ def batch(base: slam.SlamConfig, seeds: int, cache_dir=None, schemes=SCHEMES) ->
 
 
 def train_and_evaluate(
-    base: slam.SlamConfig, seeds: int, size: str, cache_dir=None, schemes=SCHEMES
+    base: slam.SlamConfig,
+    seeds: int,
+    size: str,
+    cache_dir=None,
+    schemes=SCHEMES,
+    metrics=METRICS,
 ) -> dict:
     """DT-RPPO under each of ``schemes`` and every seed (one batched program, checkpointed every
     round under ``cache_dir``), then the held-out evaluation of every final policy and one
     held-out deployment of ``SLOTS[size]`` slots each (one vmapped program each). The
-    ``schemes-budget`` experiment runs it for two schemes at each budget.
+    ``schemes-budget`` experiment runs it for two schemes at each budget. ``metrics``: "reward"
+    and the env's info keys that the evaluation reports.
 
     -> {"seeds": [S], "eval": {scheme: {metric: {mode: [S]}}}, "traces": {scheme: [per seed]},
     "jamming": {scheme: {mode: [S, Z]}}, "wall_s": {"dt-slam", "eval"}}."""
-    schemes = tuple(schemes)
-    memo = (repr(base), seeds, size, schemes)
+    schemes, metrics = tuple(schemes), tuple(metrics)
+    memo = (repr(base), seeds, size, schemes, metrics)
     if memo in _RUNS:
         return _RUNS[memo]
     seed_list = list(range(base.seed, base.seed + seeds))
@@ -88,7 +94,14 @@ def train_and_evaluate(
     t0 = time.perf_counter()
     actor = res.policy["actor"]
     ev = claims_lib.evaluate(
-        base, base.twin_learner(), "partial", actor, res.seeds, size, variants=res.variants
+        base,
+        base.twin_learner(),
+        "partial",
+        actor,
+        res.seeds,
+        size,
+        variants=res.variants,
+        metrics=metrics,
     )
     env, params = claims_lib.real_params(base, "partial", res.seeds, res.variants)
     acts = evaluation.acts_for(env, env.default_params, base.twin_learner())
@@ -97,14 +110,14 @@ def train_and_evaluate(
     # who jams, per UAV, in both modes: the diagnostic of mode switching's mode head
     greedy = rollout.deploy_traces_batch(env, params, acts["greedy"], actor, keys, SLOTS[size])
     jam = {"greedy": greedy["jam"].mean(axis=1), "sampled": tr["jam"].mean(axis=1)}  # [R, Z]
-    per_run = {m: claims_lib.values(ev, m) for m in METRICS}
+    per_run = {m: claims_lib.values(ev, m) for m in metrics}
     out = {"seeds": seed_list, "eval": {}, "traces": {}, "jamming": {}}
     for s in schemes:
         idx = [i for i in range(len(res)) if res.variants[i]["jam_scheme"] == s]
         assert [res.seeds[i] for i in idx] == seed_list  # variant-major, then seed: paired
         out["eval"][s] = {
             m: {mode: [per_run[m][mode][i] for i in idx] for mode in evaluation.MODES}
-            for m in METRICS
+            for m in metrics
         }
         out["traces"][s] = [jax.tree.map(lambda a, i=i: a[i], tr) for i in idx]
         out["jamming"][s] = {mode: jam[mode][idx] for mode in evaluation.MODES}
