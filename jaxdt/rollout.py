@@ -7,6 +7,7 @@ here. Nothing here knows about learners or twins; it takes a flax actor and a di
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -123,17 +124,34 @@ def _trace_run(env, act: Callable, slots: int):
     return run
 
 
+@functools.lru_cache(maxsize=32)
+def _traced(env, act: Callable, slots: int, batched: bool):
+    """The jitted trace program of (env, act, slots), once per process: envs and acts are
+    hashable by value (``SecureUAV``'s config, ``PolicyAct``), so callers that rebuild equal
+    ones per run (``experiments.metrics.twin_fidelity``, once per seed) share one compile."""
+    run = _trace_run(env, act, slots)
+    return jax.jit(jax.vmap(run) if batched else run)
+
+
+def _program(env, act: Callable, slots: int, batched: bool):
+    try:
+        return _traced(env, act, slots, batched)
+    except TypeError:  # an unhashable env or act: a program of its own
+        run = _trace_run(env, act, slots)
+        return jax.jit(jax.vmap(run) if batched else run)
+
+
 def deploy_traces(env, params, act: Callable, actor_params, key, slots: int) -> dict:
     """A policy's trajectory in an env for ``slots`` slots from a fresh reset (auto-reset after
-    T), as NumPy arrays [slots, ...] of ``trace_record``'s fields. Jitted per call site."""
-    traces = jax.jit(_trace_run(env, act, slots))(params, actor_params, key)
+    T), as NumPy arrays [slots, ...] of ``trace_record``'s fields."""
+    traces = _program(env, act, slots, False)(params, actor_params, key)
     return jax.tree.map(np.asarray, traces)
 
 
 def deploy_traces_batch(env, params, act: Callable, actor_params, keys, slots: int) -> dict:
     """``deploy_traces`` for S runs at once: params (EnvParams) [S], actor_params [S, ...],
     keys [S, 2] -> NumPy arrays [S, slots, ...] (one vmapped program)."""
-    traces = jax.jit(jax.vmap(_trace_run(env, act, slots)))(params, actor_params, keys)
+    traces = _program(env, act, slots, True)(params, actor_params, keys)
     return jax.tree.map(np.asarray, traces)
 
 

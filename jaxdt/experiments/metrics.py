@@ -57,7 +57,13 @@ def twin_fidelity(run, cfg, slots: int = 200, seed: int = 99) -> dict:
     throughput: the same policy deployed for ``slots`` slots in the real env and in the twin
     (same key) -> both means and their relative gap.
     """
-    env, params = jaxdt.make("SecureUAV-v0", **cfg.scenario)
+    # the env without the world seed, which is data (the params' world): runs of different
+    # worlds then share one env and so one compiled deployment (``rollout.deploy_traces``)
+    scenario = cfg.scenario_config()
+    env, _ = jaxdt.make(
+        "SecureUAV-v0", **{k: v for k, v in cfg.scenario.items() if k != "world_seed"}
+    )
+    params = env.make_params(scenario)
     twin = run.twin
     key = jax.random.PRNGKey(seed)
     pts = jax.random.uniform(key, (1024, 2)) * params.area_size
@@ -74,7 +80,7 @@ def twin_fidelity(run, cfg, slots: int = 200, seed: int = 99) -> dict:
     real = rollout.deploy_traces(env, params, act, policy, key, slots)
     twin_env = TwinUAV(env.cfg)
     sim = rollout.deploy_traces(
-        twin_env, twin_env.make_params(env.cfg, twin), act, policy, key, slots
+        twin_env, twin_env.make_params(scenario, twin), act, policy, key, slots
     )
     # EA motion on the real slots just deployed: predict each step from the previous position
     ea_prev = np.concatenate([real["ea_pos"][:1], real["ea_pos"][:-1]])
