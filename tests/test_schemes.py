@@ -127,7 +127,7 @@ def test_reproduce_takes_a_named_size(monkeypatch, capsys, tmp_path):
     capsys.readouterr()
     for argv in (
         ["reproduce", "schemes", "--size", "long"],
-        ["reproduce", "num-gus", "--size", "medium"],
+        ["reproduce", "num-gus", "--size", "long"],
         ["reproduce", "schemes", "--quick", "--size", "medium"],
     ):
         assert cli.main(argv) == 2
