@@ -27,14 +27,13 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-import time
 
 import numpy as np
 
-from jaxdt import evaluation, provenance
+from jaxdt import evaluation
 from jaxdt.config import ASSOCIATIONS
 from jaxdt.experiments import claims as claims_lib
-from jaxdt.experiments import common, plots, schemes
+from jaxdt.experiments import plots, schemes
 
 NAME = "association"
 PAIR = ("mode_switching", "fixed_jamming")
@@ -167,19 +166,11 @@ def run(
     size: str | None = None,
 ) -> pathlib.Path:
     """Train (or resume) both heads, evaluate, decide; write NAME.json and NAME.png."""
-    t_start = time.perf_counter()
-    size = claims_lib.check_size(size or ("quick" if quick else "full"))
-    seeds = seeds or (2 if size == "quick" else claims_lib.MIN_SEEDS // 2)
-    base = schemes.base_config(size=size)
-    folder = common.experiment_dir(out, claims_lib.tag(name, "default", size), False)
-    cache = pathlib.Path(out) / ".cache" / claims_lib.tag(name, "default", size)
-    trained = train_and_evaluate(base, seeds, size, cache)
+    run_ = claims_lib.start(name, out, quick, seeds, size, claims_lib.MIN_SEEDS // 2)
+    base = schemes.base_config(size=run_.size)
+    trained = train_and_evaluate(base, run_.seeds, run_.size, run_.cache)
     ev = trained["eval"]
-    result: dict = {
-        "experiment": claims_lib.tag(name, "default", size),
-        "eval_metric": "reward",
-        "heads": list(ASSOCIATIONS),
-    }
+    result: dict = {"experiment": run_.tag, "eval_metric": "reward", "heads": list(ASSOCIATIONS)}
     result["methods"] = {
         lab: {
             "eval": claims_lib.eval_entry(ev[lab]["reward"]),
@@ -190,28 +181,16 @@ def run(
         for lab in ev
     }
     result["claims"] = claims(ev)
-    figure(ev, seeds, folder / f"{name}.png")
-    walls = dict(trained["wall_s"])
-    total = time.perf_counter() - t_start
-    result["wall_s_by_part"] = walls
-    result["wall_s_this_process"] = total
+    figure(ev, run_.seeds, run_.folder / f"{name}.png")
     config = {
-        "size": size,
+        "size": run_.size,
         "slam": base,
         "heads": {h: head_config(base, h).scenario for h in ASSOCIATIONS},
         "twin_learner": base.twin_learner(),
-        "evaluation": {
-            "episodes": claims_lib.EVAL[size][0],
-            "episode_length": claims_lib.EVAL[size][1] or base.scenario_config().episode_length,
-            "key": "evaluation.heldout_key(seed)",
-        },
+        "evaluation": claims_lib.eval_config(run_.size, base),
         "worlds": "seed s runs in world_seed = s for every scheme and head",
     }
-    wall = sum(walls.values()) + max(0.0, total - sum(walls.values()))
-    result = provenance.stamp(result, config, seeds, wall)
-    common.save(folder, name, result)
-    claims_lib.print_claims(result)
-    return folder
+    return claims_lib.finish(run_, result, config, dict(trained["wall_s"]))
 
 
 __all__ = ["HEAD_TEXT", "METRICS", "NAME", "PAIR", "claims", "head_config", "label", "run"]

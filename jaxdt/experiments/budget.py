@@ -20,13 +20,12 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-import time
 
 import numpy as np
 
-from jaxdt import evaluation, provenance
+from jaxdt import evaluation
 from jaxdt.experiments import claims as claims_lib
-from jaxdt.experiments import common, plots, schemes
+from jaxdt.experiments import plots, schemes
 
 NAME = "schemes-budget"
 PAIR = ("mode_switching", "fixed_jamming")
@@ -102,15 +101,12 @@ def run(
     size: str | None = None,
 ) -> pathlib.Path:
     """Train (or resume) every budget, evaluate, decide; write NAME.json and NAME.png."""
-    t_start = time.perf_counter()
-    size = claims_lib.check_size(size or ("quick" if quick else "full"))
-    seeds = seeds or (2 if size == "quick" else 8)
+    run_ = claims_lib.start(name, out, quick, seeds, size, claims_lib.MIN_SEEDS // 2)
+    size, seeds, folder, cache = run_.size, run_.seeds, run_.folder, run_.cache
     base = schemes.base_config(size=size)
     budgets = BUDGETS[size]
-    folder = common.experiment_dir(out, claims_lib.tag(name, "default", size), False)
-    cache = pathlib.Path(out) / ".cache" / claims_lib.tag(name, "default", size)
     by_budget = {m: train_and_evaluate(budget_config(base, m), seeds, size, cache) for m in budgets}
-    result: dict = {"experiment": claims_lib.tag(name, "default", size), "eval_metric": "reward"}
+    result: dict = {"experiment": run_.tag, "eval_metric": "reward"}
     result["budgets"] = {
         str(m): {
             "twin_timesteps_per_round": budget_config(base, m).twin_timesteps,
@@ -151,23 +147,12 @@ def run(
         ax.legend()
     plots.save(fig, folder / f"{name}.png", dpi=120)
     walls = {f"{m}x/{k}": v for m, r in by_budget.items() for k, v in r["wall_s"].items()}
-    total = time.perf_counter() - t_start
-    result["wall_s_by_part"] = walls
-    result["wall_s_this_process"] = total
     config = {
         "size": size,
         "slam": base,
         "budgets": list(budgets),
         "twin_learner": base.twin_learner(),
-        "evaluation": {
-            "episodes": claims_lib.EVAL[size][0],
-            "episode_length": claims_lib.EVAL[size][1] or base.scenario_config().episode_length,
-            "key": "evaluation.heldout_key(seed)",
-        },
+        "evaluation": claims_lib.eval_config(size, base),
         "worlds": "seed s runs in world_seed = s for every scheme and budget",
     }
-    wall = sum(walls.values()) + max(0.0, total - sum(walls.values()))
-    result = provenance.stamp(result, config, seeds, wall)
-    common.save(folder, name, result)
-    claims_lib.print_claims(result)
-    return folder
+    return claims_lib.finish(run_, result, config, walls)

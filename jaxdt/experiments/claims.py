@@ -10,13 +10,17 @@ paired standard deviation (never fewer than ``MIN_SEEDS``).
 from __future__ import annotations
 
 import math
+import pathlib
+import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import jax.numpy as jnp
 import numpy as np
 
 import jaxdt
-from jaxdt import evaluation, slam, stats
+from jaxdt import evaluation, provenance, slam, stats
+from jaxdt.experiments import common
 from jaxdt.slam.algorithm import _stack, scenario_configs
 
 SIZES = ("quick", "medium", "full")
@@ -34,6 +38,67 @@ def check_size(size: str) -> str:
 def tag(name: str, preset: str, size: str) -> str:
     """A run's folder and cache name: NAME[-paper][-quick|-medium]."""
     return name + ("-paper" if preset == "paper" else "") + ("" if size == "full" else f"-{size}")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One decided experiment's run: its name, size and seed count, where it writes
+    (``folder``) and caches its finished batches (``cache``), and when it started."""
+
+    name: str
+    size: str
+    seeds: int
+    folder: pathlib.Path
+    cache: pathlib.Path
+    t_start: float
+
+    @property
+    def tag(self) -> str:
+        return tag(self.name, "default", self.size)
+
+
+def start(
+    name: str,
+    out,
+    quick: bool,
+    seeds: int | None,
+    size: str | None,
+    default_seeds: int,
+    cache_name: str | None = None,
+) -> Run:
+    """The size (``size`` wins over ``quick``; full by default), the seed count (2 at the quick
+    size, else ``default_seeds``), the folder ``OUT/TAG`` and the cache ``OUT/.cache/TAG`` of
+    ``cache_name`` (an experiment that reads another's batches names it)."""
+    t_start = time.perf_counter()
+    size = check_size(size or ("quick" if quick else "full"))
+    seeds = seeds or (2 if size == "quick" else default_seeds)
+    folder = common.experiment_dir(out, tag(name, "default", size), False)
+    cache = pathlib.Path(out) / ".cache" / tag(cache_name or name, "default", size)
+    return Run(name, size, seeds, folder, cache, t_start)
+
+
+def eval_config(size: str, base: slam.SlamConfig, **extra) -> dict:
+    """The held-out evaluation's settings, for a result's ``config``."""
+    return {
+        "episodes": EVAL[size][0],
+        "episode_length": EVAL[size][1] or base.scenario_config().episode_length,
+        "key": "evaluation.heldout_key(seed)",
+        **extra,
+    }
+
+
+def finish(run: Run, result: dict, config: dict, walls: dict) -> pathlib.Path:
+    """Stamp ``result`` (the parts' wall times ``walls``, this process's, provenance), write
+    ``NAME.json`` in the run's folder and print its claims. -> the folder."""
+    total = time.perf_counter() - run.t_start
+    result["wall_s_by_part"] = walls
+    result["wall_s_this_process"] = total
+    # a resumed run's wall time: its parts (some from the cache), plus this process's overhead
+    wall = sum(walls.values()) + max(0.0, total - sum(walls.values()))
+    result = provenance.stamp(result, config, run.seeds, wall)
+    common.save(run.folder, run.name, result)
+    print_claims(result)
+    return run.folder
 
 
 def worlds(seeds) -> list[dict]:
@@ -204,15 +269,19 @@ __all__ = [
     "EVAL",
     "MIN_SEEDS",
     "SIZES",
+    "Run",
     "check_size",
     "ci",
     "claim",
+    "eval_config",
     "eval_entry",
     "evaluate",
+    "finish",
     "mean_ci_n",
     "print_claims",
     "real_params",
     "seeds_needed",
+    "start",
     "tag",
     "values",
     "worlds",

@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from jaxdt import evaluation, provenance
+from jaxdt import evaluation
 from jaxdt.experiments import claims as claims_lib
 from jaxdt.experiments import common, plots, schemes
 
@@ -194,17 +194,13 @@ def run(
     size: str | None = None,
 ) -> pathlib.Path:
     """Train (or resume), evaluate, decide; write NAME.json and NAME.png. -> the folder."""
-    t_start = time.perf_counter()
-    size = claims_lib.check_size(size or ("quick" if quick else "full"))
-    seeds = seeds or (2 if size == "quick" else claims_lib.MIN_SEEDS // 2)
-    base = schemes.base_config(size=size)
-    folder = common.experiment_dir(out, claims_lib.tag(name, "default", size), False)
-    cache = pathlib.Path(out) / ".cache" / claims_lib.tag(name, "default", size)
-    powers = POWERS[size]
-    trained = train_and_evaluate(base, seeds, size, cache)
+    run_ = claims_lib.start(name, out, quick, seeds, size, claims_lib.MIN_SEEDS // 2)
+    base = schemes.base_config(size=run_.size)
+    powers = POWERS[run_.size]
+    trained = train_and_evaluate(base, run_.seeds, run_.size, run_.cache)
     ev = trained["eval"]
     result: dict = {
-        "experiment": claims_lib.tag(name, "default", size),
+        "experiment": run_.tag,
         "eval_metric": "throughput",
         "powers_dbm": list(powers),
     }
@@ -217,30 +213,21 @@ def run(
         for lab in ev
     }
     result["claims"], result["other_differences"] = claims(ev, powers)
-    figure(ev, powers, seeds, folder / f"{name}.png")
-    walls = dict(trained["wall_s"])
-    total = time.perf_counter() - t_start
-    result["wall_s_by_part"] = walls
-    result["wall_s_this_process"] = total
+    figure(ev, powers, run_.seeds, run_.folder / f"{name}.png")
     config = {
-        "size": size,
+        "size": run_.size,
         "slam": base,
         "twin_learner": base.twin_learner(),
         "variants": variants(powers),
-        "evaluation": {
-            "episodes": claims_lib.EVAL[size][0],
-            "episode_length": claims_lib.EVAL[size][1] or base.scenario_config().episode_length,
-            "key": "evaluation.heldout_key(seed)",
-            "env": "the real env of the seed's world under the run's scheme and jamming power",
-            "metrics": list(METRICS),
-        },
+        "evaluation": claims_lib.eval_config(
+            run_.size,
+            base,
+            env="the real env of the seed's world under the run's scheme and jamming power",
+            metrics=list(METRICS),
+        ),
         "worlds": "seed s runs in world_seed = s for every scheme and power",
     }
-    wall = sum(walls.values()) + max(0.0, total - sum(walls.values()))
-    result = provenance.stamp(result, config, seeds, wall)
-    common.save(folder, name, result)
-    claims_lib.print_claims(result)
-    return folder
+    return claims_lib.finish(run_, result, config, dict(trained["wall_s"]))
 
 
 __all__ = ["JAMMING", "METRICS", "NAME", "POWERS", "claims", "label", "run", "variants"]

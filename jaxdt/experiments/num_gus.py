@@ -21,11 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-import time
 
-from jaxdt import evaluation, provenance, slam
+from jaxdt import evaluation, slam
 from jaxdt.experiments import claims as claims_lib
-from jaxdt.experiments import common, convergence, plots
+from jaxdt.experiments import convergence, plots
 
 NAME = "num-gus"
 COUNTS = {"quick": (10, 30), "medium": (10, 30, 50), "full": (10, 20, 30, 40, 50)}
@@ -105,52 +104,40 @@ def run(
     size: str | None = None,
 ) -> pathlib.Path:
     """Train (or resume) every count, evaluate, decide; write NAME.json and NAME.png."""
-    t_start = time.perf_counter()
-    size = claims_lib.check_size(size or ("quick" if quick else "full"))
-    seeds = seeds or (2 if size == "quick" else claims_lib.MIN_SEEDS // 2)
-    base = convergence.base_config(size=size)
-    folder = common.experiment_dir(out, claims_lib.tag(name, "default", size), False)
-    cache = pathlib.Path(out) / ".cache" / claims_lib.tag(name, "default", size)
-    counts = COUNTS[size]
+    run_ = claims_lib.start(name, out, quick, seeds, size, claims_lib.MIN_SEEDS // 2)
+    base = convergence.base_config(size=run_.size)
+    counts = COUNTS[run_.size]
     methods, per, walls = {}, {}, {}
     for n in counts:
-        got, _, wall = convergence.train_methods(at_count(base, n), seeds, size, cache)
+        got, _, wall = convergence.train_methods(
+            at_count(base, n), run_.seeds, run_.size, run_.cache
+        )
         for m in METHODS:
             methods[label(m, n)] = {k: got[m][k] for k in ("eval", "per_seed", "env_steps")}
             per[label(m, n)] = {mode: got[m]["per_seed"][mode] for mode in evaluation.MODES}
         walls |= {f"{part}@{n}GUs": s for part, s in wall.items()}
     result: dict = {
-        "experiment": claims_lib.tag(name, "default", size),
+        "experiment": run_.tag,
         "eval_metric": "secure_throughput",
         "counts": list(counts),
         "methods": methods,
         "claims": claims(per, counts),
     }
-    figure(per, counts, seeds, folder / f"{name}.png")
-    total = time.perf_counter() - t_start
-    result["wall_s_by_part"] = walls
-    result["wall_s_this_process"] = total
+    figure(per, counts, run_.seeds, run_.folder / f"{name}.png")
     config = {
-        "size": size,
+        "size": run_.size,
         "slam": base,
         "twin_learner": base.twin_learner(),
         "counts": list(counts),
         "ideal_learner": {
             b: convergence.ideal_config(base, b).ideal_learner() for b in slam.IDEAL_BUDGETS
         },
-        "evaluation": {
-            "episodes": claims_lib.EVAL[size][0],
-            "episode_length": claims_lib.EVAL[size][1] or base.scenario_config().episode_length,
-            "key": "evaluation.heldout_key(seed)",
-            "env": "the real env of the seed's world with the count's GUs",
-        },
+        "evaluation": claims_lib.eval_config(
+            run_.size, base, env="the real env of the seed's world with the count's GUs"
+        ),
         "worlds": "seed s runs in world_seed = s for every method and count",
     }
-    wall = sum(walls.values()) + max(0.0, total - sum(walls.values()))
-    result = provenance.stamp(result, config, seeds, wall)
-    common.save(folder, name, result)
-    claims_lib.print_claims(result)
-    return folder
+    return claims_lib.finish(run_, result, config, walls)
 
 
 __all__ = ["COUNTS", "METHODS", "NAME", "at_count", "claims", "label", "run"]

@@ -28,7 +28,7 @@ import jax
 import numpy as np
 
 import jaxdt
-from jaxdt import provenance, slam
+from jaxdt import slam
 from jaxdt.envs.twin import TwinModel
 from jaxdt.experiments import claims as claims_lib
 from jaxdt.experiments import common, convergence, metrics, plots
@@ -105,13 +105,10 @@ def run(
     size: str | None = None,
 ) -> pathlib.Path:
     """Train (or load the convergence batch), fit the DNN twins, decide; write NAME.json/.png."""
-    t_start = time.perf_counter()
-    size = claims_lib.check_size(size or ("quick" if quick else "full"))
-    seeds = seeds or (2 if size == "quick" else claims_lib.MIN_SEEDS)
-    base = convergence.base_config(size=size)
-    folder = common.experiment_dir(out, claims_lib.tag(name, "default", size), False)
     # the convergence experiment's batch and cache (the same arguments as its train_methods)
-    cache = pathlib.Path(out) / ".cache" / claims_lib.tag("convergence", "default", size)
+    run_ = claims_lib.start(name, out, quick, seeds, size, claims_lib.MIN_SEEDS, "convergence")
+    size, seeds, folder, cache = run_.size, run_.seeds, run_.folder, run_.cache
+    base = convergence.base_config(size=size)
     seed_list = list(range(base.seed, base.seed + seeds))
     res = common.slam_batch(
         base, seeds, slam.DT_METHODS, scenarios=claims_lib.worlds(seed_list), cache_dir=cache
@@ -144,7 +141,7 @@ def run(
         "twins": time.perf_counter() - t_twins,
     }
     result: dict = {
-        "experiment": claims_lib.tag(name, "default", size),
+        "experiment": run_.tag,
         "twins": {
             t: {
                 "samples": _per_round(samples[t], seeds),
@@ -185,9 +182,6 @@ def run(
     for ax in axes:
         ax.legend(fontsize=8)
     plots.save(fig, folder / f"{name}.png", dpi=120)
-    total = time.perf_counter() - t_start
-    result["wall_s_by_part"] = walls
-    result["wall_s_this_process"] = total
     config = {
         "size": size,
         "slam": base,
@@ -195,11 +189,7 @@ def run(
         "error_points": {"GPR": "the run's history (512 points)", "DNN": ERROR_POINTS},
         "worlds": "seed s runs in world_seed = s for both methods",
     }
-    wall = sum(walls.values()) + max(0.0, total - sum(walls.values()))
-    result = provenance.stamp(result, config, seeds, wall)
-    common.save(folder, name, result)
-    claims_lib.print_claims(result)
-    return folder
+    return claims_lib.finish(run_, result, config, walls)
 
 
 __all__ = ["NAME", "TWINS", "claims", "dnn_errors", "run"]
