@@ -8,9 +8,24 @@ import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")  # no display in tests; the library forces no backend
 
+# The suite's programs are tiny, so its time goes to compiling them, not running them: LLVM's
+# optimisation is turned off for the tests (the same HLO and XLA passes; only the machine code is
+# less optimised; docs/PERFORMANCE.md has what it saves). The suite compares results within
+# itself, never with numbers of optimised builds, so nothing it checks depends on the level;
+# `JAXDT_TEST_XLA_OPT=full make test` runs it at XLA's default. Subprocesses that set their own
+# XLA_FLAGS add JAXDT_TEST_COMPILE_FLAGS to them.
+COMPILE_FLAGS = (
+    ""
+    if os.environ.get("JAXDT_TEST_XLA_OPT") == "full"
+    else "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+)
+os.environ["JAXDT_TEST_COMPILE_FLAGS"] = COMPILE_FLAGS
 flags = os.environ.get("XLA_FLAGS", "")
 if "xla_force_host_platform_device_count" not in flags:
-    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2".strip()
+    flags = f"{flags} --xla_force_host_platform_device_count=2"
+if COMPILE_FLAGS and "xla_backend_optimization_level" not in flags:
+    flags = f"{flags} {COMPILE_FLAGS}"
+os.environ["XLA_FLAGS"] = flags.strip()
 
 # One persistent XLA compilation cache for the session, its xdist workers and the subprocesses
 # the tests start (they inherit the environment): tests that build the same small programs (the

@@ -19,9 +19,10 @@ import pytest
 
 # a table: one row per line reads better than one item per line
 TINY = [
-    "rounds=2", "deploy_slots=20", "twin_timesteps=1600", "gp_steps=5", "grid_size=12",
-    "buffer_capacity=256", "motion_capacity=32", "ppo.num_envs=16", "ppo.num_steps=50",
-    "ppo.num_minibatches=2", "ppo.hidden_sizes=[32,32]", "scenario.num_gus=8", "scenario.episode_length=40",
+    "rounds=2", "deploy_slots=10", "twin_timesteps=800", "gp_steps=3", "grid_size=8",
+    "buffer_capacity=64", "motion_capacity=16", "ppo.num_envs=16", "ppo.num_steps=50",
+    "ppo.num_minibatches=2", "ppo.num_epochs=1", "ppo.hidden_sizes=[16]", "scenario.num_gus=4",
+    "scenario.num_uavs=2", "scenario.episode_length=20",
 ]  # fmt: skip
 
 
@@ -33,7 +34,10 @@ def _port() -> int:
 
 def _env(devices: int = 1) -> dict:
     env = dict(os.environ)
-    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    env["XLA_FLAGS"] = (
+        f"--xla_force_host_platform_device_count={devices} "
+        + os.environ.get("JAXDT_TEST_COMPILE_FLAGS", "")
+    ).strip()
     env["JAX_PLATFORMS"] = "cpu"
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -154,7 +154,7 @@ def _train(out, name, xla_cache, *extra):
     env = {
         **os.environ,
         "JAX_PLATFORMS": "cpu",
-        "XLA_FLAGS": "",
+        "XLA_FLAGS": os.environ.get("JAXDT_TEST_COMPILE_FLAGS", ""),
         "PYTHONUNBUFFERED": "1",
         # every restart loads the programs the first process compiled, the small ones too: a kill
         # costs a restart, not a compile

@@ -378,7 +378,12 @@ def _sweep_cli(out):
     import subprocess
     import sys
 
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": "", "PYTHONUNBUFFERED": "1"}
+    env = {
+        **os.environ,
+        "JAX_PLATFORMS": "cpu",
+        "XLA_FLAGS": os.environ.get("JAXDT_TEST_COMPILE_FLAGS", ""),
+        "PYTHONUNBUFFERED": "1",
+    }
     return subprocess.Popen(
         [sys.executable, "-m", "jaxdt", *KILL_ARGS, "--out", str(out)],
         env=env,
