@@ -22,7 +22,7 @@ from jaxdt.validation import check, check_keys, in_range, interval, is_int, is_n
 
 JAM_SCHEMES = ("mode_switching", "fixed_jamming", "no_jamming")
 FOLLOWERS = ("best_response", "static", "patrol", "follow_nearest", "learned")
-OBSERVATIONS = ("partial", "ideal")
+OBSERVATIONS = ("partial", "ideal", "served")
 ASSOCIATIONS = ("per_gu", "schedule")  # the association head: envs.actions [I-24]
 
 _INF = math.inf
@@ -89,7 +89,9 @@ class ScenarioConfig:
     shadow_features: int = 16  # random Fourier features of the shadowing field
     num_hotspots: int = 2
     # --- observation -----------------------------------------------------------------------------
-    observation: str = "partial"  # "ideal" adds true GU queues and arrival rates (Ideal PPO)
+    # "ideal" adds true GU queues and arrival rates (Ideal PPO); "served" adds the slots since a
+    # UAV last collected from each GU, which the UAVs know (the schedule it needs) [I-25]
+    observation: str = "partial"
     rate_scale: float = 20.0  # Mbit/s used to normalise rates in the observation
     # --- action space ----------------------------------------------------------------------------
     # "per_gu": one choice per GU (idle or a UAV); "schedule": one choice per UAV (idle or a GU),

@@ -568,3 +568,34 @@ def test_poisson_sampler_inverts_the_poisson_cdf_exactly():
 def test_peak_arrival_rate_is_validated():
     with pytest.raises(ValueError, match="base_rate \\+ hotspot_rate \\* num_hotspots"):
         jaxdt.make("SecureUAV-v0", base_rate=50.0, hotspot_rate=20.0, num_hotspots=2)
+
+
+def test_the_served_observation_counts_the_slots_since_each_gu_was_served():
+    """``observation="served"`` [I-25]: since_served is 0 where a UAV collected this slot, one
+    more elsewhere, 0 again after a reset; the observation appends it / T; nothing else changes
+    (the partial observation is its prefix, the transition the same)."""
+    over = {"num_gus": 5, "num_uavs": 2, "episode_length": 30}
+    c, p = compiled(**over, observation="served"), compiled(**over)
+    env, params = c["env"], c["params"]
+    assert env.obs_size == p["env"].obs_size + 5
+    key = jax.random.PRNGKey(0)
+    obs, state = c["reset"](key, params)
+    assert not np.asarray(state.since_served).any() and not np.asarray(obs[-5:]).any()
+    served_any = unserved_any = False
+    for _ in range(12):
+        key, ka, ke = jax.random.split(key, 3)
+        action = c["sample"](ka)
+        exo = c["exo"](ke, state, params)
+        new, out, _ = c["transition"](state, action, exo, params)
+        served = np.asarray(out.collected).sum(axis=1) > 0
+        expect = np.where(served, 0.0, np.asarray(state.since_served) + 1.0)
+        np.testing.assert_array_equal(np.asarray(new.since_served), expect)
+        obs = np.asarray(env.get_obs(new, params))
+        np.testing.assert_allclose(obs[-5:], expect / 30.0, rtol=1e-6)
+        np.testing.assert_array_equal(obs[:-5], np.asarray(p["env"].get_obs(new, params)))
+        served_any, unserved_any = served_any or served.any(), unserved_any or (~served).any()
+        state = new
+    assert served_any and unserved_any  # both branches were taken
+    assert np.asarray(state.since_served).max() > 1.0
+    _, again = c["reset"](key, params)
+    assert not np.asarray(again.since_served).any()

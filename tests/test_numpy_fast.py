@@ -26,7 +26,11 @@ from tests.reference import numpy_step as ref
 
 RTOL, ATOL = 1e-9, 1e-9  # both sides are float64; only summation order differs
 SLOTS = 120
-STATE_KEYS = ("time", "uav_pos", "ea_pos", "queue", "buffer", "g2u_db", "rate_gu_e", "rate_uu_e")
+# a table: one row per line reads better than one item per line
+STATE_KEYS = (
+    "time", "uav_pos", "ea_pos", "queue", "buffer", "g2u_db", "rate_gu_e", "rate_uu_e",
+    "since_served",
+)  # fmt: skip
 # a table: one row per line reads better than one item per line
 OUTCOME_KEYS = (
     "rate_gu", "rate_gu_e", "rate_uu", "rate_uu_e", "collected", "sent", "relayed_in", "leak_gu",
@@ -83,6 +87,7 @@ def random_slot(cfg: ScenarioConfig, env, world: dict, rng: np.random.Generator)
         "ea_pos": np.clip(ea, 0.0, area),
         "queue": rng.exponential(2.0, q) * (rng.random(q) < 0.8),
         "buffer": rng.choice([0.0, 0.5, 1.0], z) * rng.uniform(0.0, 1.5 * cfg.uav_buffer_mbit, z),
+        "since_served": rng.integers(0, 20, q).astype(np.float64),
         **world,
     }
     action = env.sample_action(rng)
@@ -179,7 +184,7 @@ def test_arrival_rate_equals_the_oracle():
         )
 
 
-@pytest.mark.parametrize("observation", ["partial", "ideal"])
+@pytest.mark.parametrize("observation", ["partial", "ideal", "served"])
 def test_observation_layout_equals_jax(observation):
     import jax.numpy as jnp
 
@@ -200,10 +205,7 @@ def test_observation_layout_equals_jax(observation):
     s = env.state
     jstate = EnvState(
         time=jnp.asarray(int(s["time"]), jnp.int32),
-        **{
-            k: jnp.asarray(s[k], jnp.float32)
-            for k in ("uav_pos", "ea_pos", "queue", "buffer", "g2u_db", "rate_gu_e", "rate_uu_e")
-        },
+        **{k: jnp.asarray(s[k], jnp.float32) for k in STATE_KEYS[1:]},
         world=World(**{k: jnp.asarray(v, jnp.float32) for k, v in world.items()}),
     )
     expect = np.asarray(jenv.get_obs(jstate, params))

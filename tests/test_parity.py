@@ -57,7 +57,7 @@ RTOL = 1e-4
 # a table: one row per line reads better than one item per line
 STATE_ATOL = {
     "time": 0.0, "uav_pos": 1e-3, "ea_pos": 1e-3, "queue": 1e-4, "buffer": 1e-4,
-    "g2u_db": 1e-3, "rate_gu_e": 1e-4, "rate_uu_e": 1e-4,
+    "g2u_db": 1e-3, "rate_gu_e": 1e-4, "rate_uu_e": 1e-4, "since_served": 0.0,
 }  # fmt: skip
 # a table: one row per line reads better than one item per line
 EXTRA_ATOL = {
@@ -177,6 +177,7 @@ def state_dict(state) -> dict:
             "g2u_db",
             "rate_gu_e",
             "rate_uu_e",
+            "since_served",
         )
     }
     for k in ("gu_pos", "shadow_freqs", "shadow_coefs", "hotspots"):
@@ -453,6 +454,7 @@ def _hand_state(q: int, z: int, **over) -> dict:
         "ea_pos": np.array([2000.0, 2000.0]),
         "queue": np.zeros(q),
         "buffer": np.zeros(z),
+        "since_served": np.full(q, 3.0),
         "gu_pos": np.zeros((q, 2)),
         "shadow_freqs": np.ones((1, 2)),
         "shadow_coefs": np.zeros((q, 2)),
@@ -503,6 +505,7 @@ def test_reference_one_gu_one_uav_by_hand():
     assert extras["throughput"] == pytest.approx(sent, rel=1e-12)
     assert new["buffer"][0] == pytest.approx(collected - sent, abs=1e-12)
     assert new["queue"][0] == pytest.approx(5.0 - collected + 0.4, rel=1e-12)
+    assert new["since_served"][0] == 0.0  # served this slot [I-25]
     # the EA-UAV at (2000, 2000): G2U with the same law; U2U with the UAV at the same height
     d2_e = 1900.0**2 * 2 + 100.0**2
     r_e = math.log2(1 + p_gu * 10 ** (-3.0) * d2_e ** (-1.1) * k / (1 + k) / noise)

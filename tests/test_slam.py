@@ -285,3 +285,12 @@ def test_the_run_axis_shards_over_a_mesh(batch):
         )
     with pytest.raises(ValueError, match="multiple of the number of devices"):
         slam.run(cfg, num_seeds=3, mesh=mesh)
+
+
+def test_the_policy_observes_the_scenarios_observation_or_ideal_ppos():
+    assert slam.SlamConfig().observation == "partial"
+    served = slam.SlamConfig(scenario={"observation": "served"})
+    assert served.observation == "served"
+    assert slam.SlamConfig(method="ideal-ppo", scenario={"observation": "served"}).observation == (
+        "ideal"
+    )

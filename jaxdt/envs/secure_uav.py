@@ -49,7 +49,9 @@ class EnvState:
 
     time: [] slot index t; uav_pos: [Z, 2]; ea_pos: [2]; queue: [Q] W_q (Mbit); buffer: [Z] D_z;
     world: the hidden world; g2u_db: [Q, Z] the G2U gains (dB) the UAVs measured in the last
-    slot (the twin's channel samples); rate_gu_e: [Q], rate_uu_e: [Z] last eavesdropping rates.
+    slot (the twin's channel samples); rate_gu_e: [Q], rate_uu_e: [Z] last eavesdropping rates;
+    since_served: [Q] slots since a LE-UAV last collected from GU q (0 at take-off), what the
+    UAVs know of whom they served (``observation="served"`` shows it) [I-25].
     """
 
     time: jax.Array
@@ -61,6 +63,7 @@ class EnvState:
     g2u_db: jax.Array
     rate_gu_e: jax.Array
     rate_uu_e: jax.Array
+    since_served: jax.Array
 
 
 @struct.dataclass
@@ -133,7 +136,8 @@ class SecureUAV(Environment):
     def obs_size(self) -> int:
         q, z = self.cfg.num_gus, self.cfg.num_uavs
         size = 2 * z + 2 + z + q * z + z * (z + 1) + 1
-        return size + (2 * q if self.cfg.observation == "ideal" else 0)
+        extra = {"ideal": 2 * q, "served": q}.get(self.cfg.observation, 0)
+        return size + extra
 
     # --- reset ---------------------------------------------------------------------------------
     def reset_env(self, key: jax.Array, params: EnvParams):
@@ -156,6 +160,7 @@ class SecureUAV(Environment):
             g2u_db=self.initial_gains_db(world, uav_pos, params),
             rate_gu_e=jnp.zeros((q,)),
             rate_uu_e=jnp.zeros((z,)),
+            since_served=jnp.zeros((q,)),
         )
         return self.get_obs(state, params), state
 
@@ -257,6 +262,7 @@ class SecureUAV(Environment):
             g2u_db=g2u_db,
             rate_gu_e=out.rate_gu_e,
             rate_uu_e=out.rate_uu_e,
+            since_served=served_age(state.since_served, out.collected, params),
         )
         extras = {
             "throughput": out.throughput,
@@ -323,7 +329,8 @@ class SecureUAV(Environment):
 
         L: all UAVs' positions / area; R: achievable G2U rates from the last channel measurements;
         S: achievable U2U/U2B rates at the current positions; D: buffers / D_x; t / T.
-        ``observation='ideal'`` appends the true GU queues and arrival rates (Ideal PPO).
+        ``observation='ideal'`` appends the true GU queues and arrival rates (Ideal PPO);
+        ``observation='served'`` appends each GU's slots since it was last served / T [I-25].
         """
         p_gu = physics.dbm_to_watt(params.gu_power_dbm)
         p_uav = physics.dbm_to_watt(params.uav_power_dbm)
@@ -354,7 +361,16 @@ class SecureUAV(Environment):
                 state.queue / params.uav_buffer_mbit,
                 rate * params.gu_mask / params.rate_scale,
             ]
+        elif self.cfg.observation == "served":
+            parts.append(state.since_served / params.max_steps_in_episode)
         return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
+
+
+def served_age(since_served: jax.Array, collected: jax.Array, params: EnvParams) -> jax.Array:
+    """Slots since each GU was last served [Q]: 0 where a LE-UAV collected from it this slot
+    (collected [Q, Z] Mbit), one more than before elsewhere; 0 for padded GUs [I-25]."""
+    served = jnp.sum(collected, axis=1) > 0.0
+    return jnp.where(served, 0.0, since_served + 1.0) * params.gu_mask
 
 
 def fly(uav_pos: jax.Array, dec: actions.Decoded, params: EnvParams) -> jax.Array:

@@ -6,7 +6,10 @@ cannot express a coordinated schedule, and the greedy policy (every head at its 
 jamming scheme collapses: with the association alone at its mode the reward falls to about 0
 (``heads``). ``ScenarioConfig.association = "schedule"`` gives each UAV one categorical over the
 GUs (idle or GU q), the literal reading of (3), Sigma_q x_{q,z} <= 1 [I-24]: a deterministic
-schedule is then one of the policy's own modes.
+schedule is then one of the policy's own modes. A schedule that serves every GU in turn needs
+to know whom it served: the policy observes the GUs' channels, not their queues, so its greedy
+schedule serves the same GUs every slot. The third head is the schedule head observing each
+GU's slots since it was last served (``observation = "served"``, what the UAVs know) [I-25].
 
 ``association`` trains DT-RPPO under mode switching and fixed jamming with each head (the head
 fixes the action's shape, so one batched program per head; the scheme is data, a variant), on
@@ -17,7 +20,9 @@ policy held out (``claims.evaluate``: greedy and sampled) and decides, paired ov
   issue's "keep it if it learns better policies (greedy and sampled)";
 - its greedy policy losing less to its sampled one: (greedy - sampled) under the schedule head
   minus the same under the per-GU head, per scheme;
-- mode switching above fixed jamming under the schedule head (the paper's ordering).
+- the schedule head observing the service age above the schedule head without it, per scheme
+  and action mode, and its greedy - sampled gap against the schedule head's;
+- mode switching above fixed jamming under each schedule head (the paper's ordering).
 
 Each head's batch checkpoints every round under ``OUT/.cache/association[-size]``, so a
 stopped run resumes.
@@ -31,7 +36,6 @@ import pathlib
 import numpy as np
 
 from jaxdt import evaluation
-from jaxdt.config import ASSOCIATIONS
 from jaxdt.experiments import claims as claims_lib
 from jaxdt.experiments import plots, schemes
 
@@ -41,8 +45,14 @@ PAIR = ("mode_switching", "fixed_jamming")
 METRICS = (
     "reward", "secure_throughput", "eavesdropped", "throughput", "collected", "dropped", "queued",
 )  # fmt: skip
-HEAD_TEXT = {"per_gu": "per-GU head", "schedule": "schedule head"}
-HEAD_COLORS = {"per_gu": "tab:blue", "schedule": "tab:purple"}
+# each head: its scenario settings (the head fixes the action's and observation's shapes)
+HEADS = {
+    "per_gu": {"association": "per_gu"},
+    "schedule": {"association": "schedule"},
+    "served": {"association": "schedule", "observation": "served"},
+}
+HEAD_TEXT = {"per_gu": "per-GU head", "schedule": "schedule head", "served": "schedule + age"}
+HEAD_COLORS = {"per_gu": "tab:blue", "schedule": "tab:purple", "served": "tab:green"}
 
 
 def label(scheme: str, head: str) -> str:
@@ -51,8 +61,8 @@ def label(scheme: str, head: str) -> str:
 
 
 def head_config(base, head: str):
-    """The size's DT-RPPO run with association head ``head`` (nothing else)."""
-    return dataclasses.replace(base, scenario={**base.scenario, "association": head})
+    """The size's DT-RPPO run with head ``head`` (``HEADS``; nothing else)."""
+    return dataclasses.replace(base, scenario={**base.scenario, **HEADS[head]})
 
 
 def train_and_evaluate(base, seeds: int, size: str, cache_dir) -> dict:
@@ -60,7 +70,7 @@ def train_and_evaluate(base, seeds: int, size: str, cache_dir) -> dict:
     -> {"seeds", "eval": {label: {metric: {mode: [S]}}}, "jamming": {label: summary},
     "wall_s": {"HEAD/part": s}}."""
     out: dict = {"eval": {}, "jamming": {}, "wall_s": {}}
-    for head in ASSOCIATIONS:
+    for head in HEADS:
         res = schemes.train_and_evaluate(
             head_config(base, head), seeds, size, cache_dir, schemes=PAIR, metrics=METRICS
         )
@@ -78,50 +88,59 @@ def _gap(ev: dict, lab: str) -> np.ndarray:
     return np.asarray(r["greedy"], float) - np.asarray(r["sampled"], float)
 
 
+# (head a, head b, what a adds, where the question comes from): each pair's claims
+HEAD_PAIRS = (
+    ("schedule", "per_gu", "the schedule head", "a head that can schedule, issue #21 item 5"),
+    ("served", "schedule", "the service age", "an observation to schedule by [I-25]"),
+)
+
+
 def claims(ev: dict) -> list[dict]:
     """The decided differences above, paired over seeds."""
     out = []
     what = "reward per slot"
-    for s in PAIR:
-        short = schemes.SHORT[s]
+    for a, b, adds, why in HEAD_PAIRS:
+        for s in PAIR:
+            short = schemes.SHORT[s]
+            for mode in evaluation.MODES:
+                out.append(
+                    claims_lib.claim(
+                        ev[label(s, a)]["reward"][mode],
+                        ev[label(s, b)]["reward"][mode],
+                        text=f"{short}: {HEAD_TEXT[a]} above {HEAD_TEXT[b]} ({mode})",
+                        paper=f"(not in the paper: {why})",
+                        a=label(s, a),
+                        b=label(s, b),
+                        metric=f"{what} ({mode}, held-out)",
+                        direction=+1,
+                    )
+                )
+            out.append(
+                claims_lib.claim(
+                    _gap(ev, label(s, a)),
+                    _gap(ev, label(s, b)),
+                    text=f"{short}: with {adds}, the greedy policy loses less to the sampled one",
+                    paper="(not in the paper: the greedy collapse of the per-GU head)",
+                    a=f"greedy - sampled, {label(s, a)}",
+                    b=f"greedy - sampled, {label(s, b)}",
+                    metric=f"greedy - sampled {what} (held-out)",
+                    direction=+1,
+                )
+            )
+    for head in ("schedule", "served"):
         for mode in evaluation.MODES:
             out.append(
                 claims_lib.claim(
-                    ev[label(s, "schedule")]["reward"][mode],
-                    ev[label(s, "per_gu")]["reward"][mode],
-                    text=f"{short}: the schedule head above the per-GU head ({mode})",
-                    paper="(not in the paper: a head that can schedule, issue #21 item 5)",
-                    a=label(s, "schedule"),
-                    b=label(s, "per_gu"),
+                    ev[label("mode_switching", head)]["reward"][mode],
+                    ev[label("fixed_jamming", head)]["reward"][mode],
+                    text=f"{HEAD_TEXT[head]}: mode switching above fixed jamming ({mode})",
+                    paper="mode switching best",
+                    a=label("mode_switching", head),
+                    b=label("fixed_jamming", head),
                     metric=f"{what} ({mode}, held-out)",
                     direction=+1,
                 )
             )
-        out.append(
-            claims_lib.claim(
-                _gap(ev, label(s, "schedule")),
-                _gap(ev, label(s, "per_gu")),
-                text=f"{short}: the schedule head's greedy policy loses less to its sampled one",
-                paper="(not in the paper: the greedy collapse of the per-GU head)",
-                a=f"greedy - sampled, {label(s, 'schedule')}",
-                b=f"greedy - sampled, {label(s, 'per_gu')}",
-                metric=f"greedy - sampled {what} (held-out)",
-                direction=+1,
-            )
-        )
-    for mode in evaluation.MODES:
-        out.append(
-            claims_lib.claim(
-                ev[label("mode_switching", "schedule")]["reward"][mode],
-                ev[label("fixed_jamming", "schedule")]["reward"][mode],
-                text=f"schedule head: mode switching above fixed jamming ({mode})",
-                paper="mode switching best",
-                a=label("mode_switching", "schedule"),
-                b=label("fixed_jamming", "schedule"),
-                metric=f"{what} ({mode}, held-out)",
-                direction=+1,
-            )
-        )
     return out
 
 
@@ -134,10 +153,10 @@ def figure(ev: dict, seeds: int, path: pathlib.Path) -> pathlib.Path:
         ("collected", "collected from the GUs (Mbit/slot)"),
     )
     fig, axes = plots.figure(len(panels), figsize=(16, 4.5))
-    width = 0.2
+    width = 0.8 / (2 * len(HEADS))
     for ax, (metric, ylabel) in zip(axes, panels):
         x = np.arange(len(PAIR), dtype=float)
-        bars = [(h, m) for h in ASSOCIATIONS for m in evaluation.MODES]
+        bars = [(h, m) for h in HEADS for m in evaluation.MODES]
         for i, (head, mode) in enumerate(bars):
             cis = [claims_lib.ci(ev[label(s, head)][metric][mode]) for s in PAIR]
             ax.bar(
@@ -170,7 +189,7 @@ def run(
     base = schemes.base_config(size=run_.size)
     trained = train_and_evaluate(base, run_.seeds, run_.size, run_.cache)
     ev = trained["eval"]
-    result: dict = {"experiment": run_.tag, "eval_metric": "reward", "heads": list(ASSOCIATIONS)}
+    result: dict = {"experiment": run_.tag, "eval_metric": "reward", "heads": list(HEADS)}
     result["methods"] = {
         lab: {
             "eval": claims_lib.eval_entry(ev[lab]["reward"]),
@@ -185,7 +204,7 @@ def run(
     config = {
         "size": run_.size,
         "slam": base,
-        "heads": {h: head_config(base, h).scenario for h in ASSOCIATIONS},
+        "heads": {h: head_config(base, h).scenario for h in HEADS},
         "twin_learner": base.twin_learner(),
         "evaluation": claims_lib.eval_config(run_.size, base),
         "worlds": "seed s runs in world_seed = s for every scheme and head",
@@ -193,4 +212,15 @@ def run(
     return claims_lib.finish(run_, result, config, dict(trained["wall_s"]))
 
 
-__all__ = ["HEAD_TEXT", "METRICS", "NAME", "PAIR", "claims", "head_config", "label", "run"]
+__all__ = [
+    "HEADS",
+    "HEAD_PAIRS",
+    "HEAD_TEXT",
+    "METRICS",
+    "NAME",
+    "PAIR",
+    "claims",
+    "head_config",
+    "label",
+    "run",
+]

@@ -138,9 +138,10 @@ def evaluate(
     or schemes) and optional per-run scenario ``variants`` [R], reporting ``metrics`` ("reward"
     or the env's info keys).
 
-    actor: actor parameters with a leading run axis [R, ...]; observation: "partial" (DT methods)
-    or "ideal" (Ideal PPO). Run i meets the world of ``seeds[i]`` (under ``variants[i]``) and the
-    E episodes of ``heldout_key(seeds[i])``. -> ``evaluation.evaluate_batch``'s dict (per-run
+    actor: actor parameters with a leading run axis [R, ...]; observation: the runs'
+    ``SlamConfig.observation`` (the scenario's for DT methods, "ideal" for Ideal PPO). Run i
+    meets the world of ``seeds[i]`` (under ``variants[i]``) and the E episodes of
+    ``heldout_key(seeds[i])``. -> ``evaluation.evaluate_batch``'s dict (per-run
     values [R])."""
     episodes, length = EVAL[check_size(size)]
     env, params = real_params(cfg, observation, seeds, variants)

@@ -98,8 +98,7 @@ def evaluate_run(
     cfg: slam.SlamConfig, checkpoint: pathlib.Path, slots: int = 200, seed: int = 123
 ) -> dict:
     """Deploy a saved run's policy in the real env (fresh key) and summarise it."""
-    obs_kind = "ideal" if cfg.method == "ideal-ppo" else "partial"
-    env, params = jaxdt.make("SecureUAV-v0", observation=obs_kind, **cfg.scenario)
+    env, params = jaxdt.make("SecureUAV-v0", **{**cfg.scenario, "observation": cfg.observation})
     pcfg = cfg.ppo_config(cfg.twin_timesteps)
     actor, critic, _ = ppo.make_actor_critic(pcfg, env, params)
     _, st = env.reset(jax.random.PRNGKey(0), params)

@@ -207,7 +207,9 @@ def train_methods(base: slam.SlamConfig, seeds: int, size: str, cache) -> tuple[
         base, seeds, slam.DT_METHODS, scenarios=worlds(seed_list), cache_dir=cache
     )
     t_eval = time.perf_counter()
-    dt_eval = evaluate(base, base.twin_learner(), "partial", dt.policy["actor"], dt.seeds, size)
+    dt_eval = evaluate(
+        base, base.twin_learner(), base.observation, dt.policy["actor"], dt.seeds, size
+    )
     dt_eval_s = time.perf_counter() - t_eval
     vals = _values(dt_eval)
     methods, histories = {}, {}

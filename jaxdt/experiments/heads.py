@@ -86,7 +86,7 @@ def evaluate(base, actor, seeds, variants, size: str) -> dict:
     episodes, length = claims_lib.EVAL[size]
     table = modes()
     m_count, r_count = len(table), len(seeds)
-    env, params = claims_lib.real_params(base, "partial", seeds, variants)
+    env, params = claims_lib.real_params(base, base.observation, seeds, variants)
     net, _, head = ppo.make_actor_critic(base.twin_learner(), env, env.default_params)
 
     def repeat(tree):  # [R, ...] -> [R * M, ...], each run's row M times

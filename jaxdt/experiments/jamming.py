@@ -75,7 +75,7 @@ def train_and_evaluate(base, seeds: int, size: str, cache_dir=None) -> dict:
     ev = claims_lib.evaluate(
         base,
         base.twin_learner(),
-        "partial",
+        base.observation,
         res.policy["actor"],
         res.seeds,
         size,

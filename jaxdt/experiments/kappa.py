@@ -99,7 +99,7 @@ def train_and_evaluate(base: slam.SlamConfig, seeds: int, size: str, cache) -> d
         )
         t0 = time.perf_counter()
         ev = claims_lib.evaluate(
-            cfg, cfg.twin_learner(), "partial", res.policy["actor"], res.seeds, size
+            cfg, cfg.twin_learner(), cfg.observation, res.policy["actor"], res.seeds, size
         )
         vals = claims_lib.values(ev, METRIC)
         per_kappa = {}

@@ -96,14 +96,14 @@ def train_and_evaluate(
     ev = claims_lib.evaluate(
         base,
         base.twin_learner(),
-        "partial",
+        base.observation,
         actor,
         res.seeds,
         size,
         variants=res.variants,
         metrics=metrics,
     )
-    env, params = claims_lib.real_params(base, "partial", res.seeds, res.variants)
+    env, params = claims_lib.real_params(base, base.observation, res.seeds, res.variants)
     acts = evaluation.acts_for(env, env.default_params, base.twin_learner())
     keys = jnp.stack([evaluation.heldout_key(int(s)) for s in res.seeds])
     tr = rollout.deploy_traces_batch(env, params, acts["sampled"], actor, keys, SLOTS[size])

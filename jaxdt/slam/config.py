@@ -122,6 +122,14 @@ class SlamConfig:
         return float(self.kappa) if self.method == "dt-rppo" else 0.0
 
     @property
+    def observation(self) -> str:
+        """What the method's policy observes: Ideal PPO the true queues and rates ("ideal"), the
+        DT methods the scenario's observation ("partial" unless ``scenario.observation``)."""
+        if self.method == "ideal-ppo":
+            return "ideal"
+        return self.scenario.get("observation", jaxdt.ScenarioConfig.observation)
+
+    @property
     def real_interactions(self) -> int:
         """The DT methods' real-interaction budget: every LE-UAV report of every deployed slot."""
         return self.rounds * self.deploy_slots * self.scenario_config().num_uavs

@@ -82,6 +82,7 @@ class NumpyEnv:
         self.Q, self.Z, self.F, self.N = q, z, z + 1, q + z
         self.follower = cfg.follower
         self.ideal = cfg.observation == "ideal"
+        self.served = cfg.observation == "served"
         self.episode_length = int(cfg.episode_length)
         # geometry, radio, time: Python floats
         self.area = float(cfg.area_size)
@@ -144,7 +145,8 @@ class NumpyEnv:
             [np.cos(ang), np.sin(ang)], -1
         )
         # observation layout of SecureUAV.get_obs
-        self.obs_size = 2 * z + 2 + z + q * z + z * (z + 1) + 1 + (2 * q if self.ideal else 0)
+        extra = 2 * q if self.ideal else (q if self.served else 0)
+        self.obs_size = 2 * z + 2 + z + q * z + z * (z + 1) + 1 + extra
         self._cuts = [int(c) for c in np.cumsum([0, 2 * z, 2, z, q * z, z * (z + 1), 1, q, q])]
         self._world_given = world
         self.set_world(world if world is not None else self._default_world())
@@ -346,7 +348,19 @@ class NumpyEnv:
         return choice.copy(), details
 
     # --- one slot --------------------------------------------------------------------------------
-    def _slot(self, time, uav_pos, ea_pos, queue, buffer, action, fading, arrivals, record=False):
+    def _slot(
+        self,
+        time,
+        uav_pos,
+        ea_pos,
+        queue,
+        buffer,
+        since_served,
+        action,
+        fading,
+        arrivals,
+        record=False,
+    ):
         """fading [Q, Z+1, 2]: the Rician NLoS normals, UAV columns then the EA-UAV."""
         q, z = self.Q, self.Z
         step, psi, x, phi = self._decode(action)  # 1.
@@ -440,6 +454,7 @@ class NumpyEnv:
             "g2u_db": g2u_db,
             "rate_gu_e": rate_gu_e,
             "rate_uu_e": rate_uu_e,
+            "since_served": np.where(collected_q > 0.0, 0.0, since_served + 1.0),
         }
         extras = {
             "throughput": u,
@@ -493,6 +508,8 @@ class NumpyEnv:
         if self.ideal:
             o[c[6] : c[7]] = s["queue"] * (1.0 / self.d_buf)
             o[c[7] : c[8]] = self._arrival_rate(s["time"]) * (self.packet / self.rate_scale)
+        elif self.served:
+            o[c[6] : c[7]] = s["since_served"] * (1.0 / self.episode_length)
         return o
 
     def observe(self, state: dict) -> np.ndarray:
@@ -521,6 +538,7 @@ class NumpyEnv:
             "g2u_db": g2u_db,
             "rate_gu_e": np.zeros(self.Q),
             "rate_uu_e": np.zeros(z),
+            "since_served": np.zeros(self.Q),
         }
         return self.observe(self.state)
 
@@ -530,7 +548,15 @@ class NumpyEnv:
         fading = self.rng.standard_normal((self.Q, self.F, 2))
         arrivals = self.rng.poisson(self._arrival_rate(s["time"])) * self.packet
         new, extras, pu2f, pg, _ = self._slot(
-            s["time"], s["uav_pos"], s["ea_pos"], s["queue"], s["buffer"], action, fading, arrivals
+            s["time"],
+            s["uav_pos"],
+            s["ea_pos"],
+            s["queue"],
+            s["buffer"],
+            s["since_served"],
+            action,
+            fading,
+            arrivals,
         )
         self.state = new
         obs = self._obs(new, pu2f, pg)
@@ -559,6 +585,7 @@ class NumpyEnv:
             f(state["ea_pos"], np.float64),
             f(state["queue"], np.float64),
             f(state["buffer"], np.float64),
+            f(state["since_served"], np.float64),
             action,
             fading,
             f(exo["arrivals"], np.float64),

@@ -457,6 +457,14 @@ def gu_queue_update(queue, collected: np.ndarray, arrivals) -> np.ndarray:
     )
 
 
+def served_age(since_served, collected: np.ndarray) -> np.ndarray:
+    """Slots since each GU was last served [I-25]: 0 where any UAV collected from it this slot."""
+    since = np.asarray(since_served, dtype=np.float64)
+    return np.array(
+        [0.0 if collected[q].sum() > 0 else since[q] + 1.0 for q in range(since.shape[0])]
+    )
+
+
 def uav_buffer_update(cfg: dict, plan: dict) -> tuple[np.ndarray, np.ndarray]:
     """D_z(t+1) (13) with the outflow over F \\ {z} (BS included) [I-3], capped at D_x. -> (D, dropped)."""
     z_count = plan["sent"].shape[0]
@@ -720,6 +728,7 @@ def reference_step(cfg_numbers: dict, state: dict, action: dict, exo: dict, ea_p
         "g2u_db": ch["g2u_db"],
         "rate_gu_e": eve["rate_gu_e"],
         "rate_uu_e": eve["rate_uu_e"],
+        "since_served": served_age(state["since_served"], plan["collected"]),
     }
     extras = {
         "throughput": u,
