@@ -173,8 +173,10 @@ def figure(ev: dict, seeds: int, path: pathlib.Path) -> pathlib.Path:
         ax.axhline(0.0, color="k", linewidth=0.5)
         ax.set(xlabel="jamming scheme", ylabel=f"held-out {ylabel}")
         ax.set_title(f"{ylabel}, mean ± 95% CI (n={seeds})", fontsize=9)
-        ax.legend(fontsize=7)
-    return plots.save(fig, path, dpi=120)
+    # one legend for the three panels, above them: inside a panel it would cover the bars
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=8, frameon=False)
+    return plots.save(fig, path, dpi=120, rect=(0.0, 0.0, 1.0, 0.93))
 
 
 def run(

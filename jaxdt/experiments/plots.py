@@ -42,10 +42,11 @@ def figure(ncols: int = 1, figsize=(6, 4)) -> tuple[Figure, np.ndarray]:
     return fig, axes
 
 
-def save(fig: Figure, path: pathlib.Path, dpi: int = 110) -> pathlib.Path:
-    """Lay out, write and return ``path``. No pyplot figure manager holds ``fig``, so nothing needs
-    closing: it is freed with its last reference."""
-    fig.tight_layout()
+def save(fig: Figure, path: pathlib.Path, dpi: int = 110, rect=None) -> pathlib.Path:
+    """Lay out (the panels inside ``rect``, figure coordinates; None: all of it), write and
+    return ``path``. No pyplot figure manager holds ``fig``, so nothing needs closing: it is freed
+    with its last reference."""
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=dpi)
     return pathlib.Path(path)
 
