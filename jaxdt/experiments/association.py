@@ -127,7 +127,7 @@ def claims(ev: dict) -> list[dict]:
                     direction=+1,
                 )
             )
-    for head in ("schedule", "served"):
+    for head in (h for h in HEADS if HEADS[h]["association"] == "schedule"):
         for mode in evaluation.MODES:
             out.append(
                 claims_lib.claim(

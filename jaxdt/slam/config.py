@@ -127,7 +127,7 @@ class SlamConfig:
         DT methods the scenario's observation ("partial" unless ``scenario.observation``)."""
         if self.method == "ideal-ppo":
             return "ideal"
-        return self.scenario.get("observation", jaxdt.ScenarioConfig.observation)
+        return self.scenario_config().observation
 
     @property
     def real_interactions(self) -> int:
