@@ -193,8 +193,7 @@ def cmd_train(args) -> int:
             raise UsageError(str(e)) from e
     import jax
 
-    from jaxdt import runs, slam, stats
-    from jaxdt.experiments import plots
+    from jaxdt import runs, slam
 
     primary = parallel.is_primary()
     # everything is validated before a run folder is created or a config is rewritten
@@ -271,7 +270,10 @@ def cmd_train(args) -> int:
     )
     if not primary:
         return 0
-    from jaxdt.experiments import metrics
+    # imported once the run is done (scipy.stats and matplotlib): a resumed or killed run reaches
+    # its first round without them
+    from jaxdt import stats
+    from jaxdt.experiments import metrics, plots
 
     per_seed = [r.history | {"summary": metrics.summary(r.history)} for r in result.runs()]
     finals = [h["summary"]["final_secure_throughput"] for h in per_seed]

@@ -11,10 +11,10 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import pathlib
 import pickle
 import random
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -79,8 +79,7 @@ def _like():
 def test_a_checkpoint_killed_at_any_instant_is_one_whole_round(tmp_path):
     rng = random.Random(0)
     folder = tmp_path / "state"
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["jaxdt.slam.state", "pytest"])
+    ctx = _forkserver()
     # how long one save takes on this machine now (rounds 1 -> 3 of a throwaway folder): the
     # kills fall anywhere within about two saves after a process's first, however slow it is
     p, recv = _start_writer(ctx, tmp_path / "timing")
@@ -149,26 +148,98 @@ TINY = [
 KILLS = 20
 
 
-def _train(out, name, xla_cache, *extra):
+def _forkserver():
+    """The forkserver every test here forks its children from. It imported the state module and
+    the CLI's training path once (importing jaxdt starts no backend, tests/test_imports.py), so
+    a child starts in milliseconds: a trial costs saves and a kill costs a resume, not an
+    interpreter start. The first test to start it sets its preload; both ask for the same."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["jaxdt.slam", "jaxdt.cli", "jaxdt.runs", "pytest"])
+    return ctx
+
+
+def _train_args(out, name, *extra) -> list[str]:
     args = sum([["--set", s] for s in TINY], [])
-    env = {
-        **os.environ,
+    return ["train", *args, "--seeds", "2", "--out", str(out), "--name", name, *extra]
+
+
+def _cache_env(xla_cache) -> dict:
+    # every restart loads the programs the first process compiled, the small ones too: a kill
+    # costs a restart, not a compile
+    return {
         "JAX_PLATFORMS": "cpu",
         "XLA_FLAGS": os.environ.get("JAXDT_TEST_COMPILE_FLAGS", ""),
-        "PYTHONUNBUFFERED": "1",
-        # every restart loads the programs the first process compiled, the small ones too: a kill
-        # costs a restart, not a compile
         "JAX_COMPILATION_CACHE_DIR": str(xla_cache),
         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
     }
-    cmd = [sys.executable, "-m", "jaxdt", "train", *args, "--seeds", "2", "--out", str(out)]
+
+
+def _train_subprocess(out, name, xla_cache, *extra):
+    """``python -m jaxdt train ...``: the command line itself, from a fresh interpreter."""
+    env = {**os.environ, **_cache_env(xla_cache), "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
-        [*cmd, "--name", name, *extra],
+        [sys.executable, "-m", "jaxdt", *_train_args(out, name, *extra)],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
     )
+
+
+def _cli_child(argv: list[str], log: str, env: dict) -> None:
+    """``jaxdt <argv>`` in this forked child: its output (stdout and stderr, in order) goes to
+    ``log``, its exit code is the command's. The environment a fresh interpreter would read at
+    import is set in jax's config, which the forkserver imported before it was given."""
+    import atexit
+
+    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    sys.stdout = sys.stderr = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
+    os.environ.update(env)  # XLA_FLAGS: read when the backend starts, in this child
+    import threading
+
+    import jax
+    import tqdm
+
+    # tqdm's default lock is a multiprocessing one, a semaphore a SIGKILLed child would leak
+    tqdm.tqdm.set_lock(threading.RLock())
+
+    jax.config.update("jax_platforms", env["JAX_PLATFORMS"])
+    jax.config.update("jax_compilation_cache_dir", env["JAX_COMPILATION_CACHE_DIR"])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    from jaxdt import cli
+
+    code = cli.main(argv)
+    sys.stdout.flush()
+    atexit._run_exitfuncs()  # a forked child skips them; the interpreter would run them
+    os._exit(code)
+
+
+class _Forked:
+    """A ``jaxdt train`` in a child of the forkserver: poll / kill / wait / output."""
+
+    def __init__(self, ctx, out, name, xla_cache, *extra):
+        self.log = pathlib.Path(out) / f".{name}.{time.monotonic_ns()}.log"
+        argv = _train_args(out, name, *extra)
+        self.proc = ctx.Process(
+            target=_cli_child, args=(argv, str(self.log), _cache_env(xla_cache))
+        )
+        self.proc.start()
+
+    def poll(self):
+        return None if self.proc.is_alive() else self.proc.exitcode
+
+    def kill(self) -> None:
+        self.proc.kill()  # SIGKILL
+        self.proc.join(30)
+
+    def wait(self, timeout: float) -> int | None:
+        self.proc.join(timeout)
+        return self.proc.exitcode
+
+    def output(self) -> str:
+        return self.log.read_text() if self.log.exists() else ""
 
 
 def _temporaries(state) -> set[str]:
@@ -184,26 +255,25 @@ def test_train_killed_at_20_instants_resumes_to_the_uninterrupted_run(tmp_path):
     loaded the machine, every second kill lets the run advance). Each resume must continue from
     the newest complete round; the finished run must equal the uninterrupted one."""
     xla = tmp_path / "xla"
-    ref = _train(tmp_path, "ref", xla)
+    ref = _train_subprocess(tmp_path, "ref", xla)
     out_ref = ref.communicate(timeout=600)[0]
     assert ref.returncode == 0, out_ref[-3000:]
+    ctx = _forkserver()
     rng = random.Random(0)
     folder, state = tmp_path / "killed", tmp_path / "killed" / "state"
     # killed inside its first save: nothing to resume, said in one line; the run starts again
-    proc, deadline = _train(tmp_path, "killed", xla), time.monotonic() + 300
+    proc, deadline = _Forked(ctx, tmp_path, "killed", xla), time.monotonic() + 300
     while not _temporaries(state):
         assert proc.poll() is None and time.monotonic() < deadline, "no first save"
         time.sleep(0.001)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(30)
-    proc.stdout.close()
+    proc.kill()
     assert slam_state.latest_round(state) is None
-    nothing = _train(tmp_path, "unused", xla, "--resume", str(folder))
-    said = nothing.communicate(timeout=120)[0].strip()
-    assert nothing.returncode == 2 and "not a resumable run folder" in said, said
+    nothing = _Forked(ctx, tmp_path, "unused", xla, "--resume", str(folder))
+    code, said = nothing.wait(120), nothing.output().strip()
+    assert code == 2 and "not a resumable run folder" in said, said
     assert len(said.splitlines()) == 1 and "Traceback" not in said, said
     shutil.rmtree(folder)
-    proc, kills = _train(tmp_path, "killed", xla), []
+    proc, kills = _Forked(ctx, tmp_path, "killed", xla), []
     for i in range(KILLS):
         before, on_disk = _temporaries(state), slam_state.latest_round(state)
         deadline = time.monotonic() + 300
@@ -211,7 +281,7 @@ def test_train_killed_at_20_instants_resumes_to_the_uninterrupted_run(tmp_path):
         while on_disk is None or not (_temporaries(state) - before):
             on_disk = slam_state.latest_round(state) if on_disk is None else on_disk
             if proc.poll() is not None:
-                pytest.fail(f"kill {i}: the run ended before a save\n{proc.stdout.read()[-3000:]}")
+                pytest.fail(f"kill {i}: the run ended before a save\n{proc.output()[-3000:]}")
             assert time.monotonic() < deadline, f"kill {i}: no save began"
             time.sleep(0.001)
         delay = 0.0
@@ -221,18 +291,16 @@ def test_train_killed_at_20_instants_resumes_to_the_uninterrupted_run(tmp_path):
                 time.sleep(0.001)
             delay = rng.uniform(0.0, 0.25)
         time.sleep(delay)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(30)
-        proc.stdout.close()
+        proc.kill()
         after = slam_state.latest_round(state)
         inside = bool(_temporaries(state) - before)  # a save was cut before its rename
         kills.append((delay, on_disk, after, inside))
         # the newest complete round stands: never older than before, never missing
         assert after is not None and (on_disk is None or after >= on_disk), kills
-        proc = _train(tmp_path, "unused", xla, "--resume", str(folder))
-    out = proc.communicate(timeout=600)[0]
+        proc = _Forked(ctx, tmp_path, "unused", xla, "--resume", str(folder))
+    code, out = proc.wait(600), proc.output()
     print("kills (delay s, round on disk before, after, inside a save):", kills)  # pytest -s
-    assert proc.returncode == 0, out[-3000:]
+    assert code == 0, out[-3000:]
     assert f"resumed after round {kills[-1][2] + 1}/60" in out, out[-3000:]
     # the kills fell inside saves and over many rounds, not at one place
     assert sum(k[3] for k in kills) >= KILLS // 4, kills

@@ -352,7 +352,8 @@ def run_batch(
     if kappas is not None:  # only then: a batch without kappas describes itself as before
         batch_desc["kappas"] = [k for _, k, _, _ in members]
 
-    state = _initial_state(real_env, cfg, members, real_params, pcfg)
+    # a resume reads every leaf from the checkpoint: shapes alone, nothing computed
+    state = _initial_state(real_env, cfg, members, real_params, pcfg, abstract=resume)
     history = {k: [] for k in ("interactions",) + HISTORY_KEYS}
     timings = {k: [] for k in PHASES}
     warm, first, twin = None, 0, None
@@ -519,8 +520,11 @@ def run_batch(
     )
 
 
-def _initial_state(real_env, cfg: SlamConfig, members, real_params, pcfg) -> slam_state.SlamState:
-    """Each run's round-0 state from its own seed alone: PRNGKey(seed) -> (key, init, reset)."""
+def _initial_state(
+    real_env, cfg: SlamConfig, members, real_params, pcfg, abstract: bool = False
+) -> slam_state.SlamState:
+    """Each run's round-0 state from its own seed alone: PRNGKey(seed) -> (key, init, reset).
+    ``abstract``: its shapes and dtypes only (``jax.ShapeDtypeStruct`` leaves; nothing runs)."""
     actor, critic, _ = ppo.make_actor_critic(pcfg, real_env, real_env.default_params)
     q, z = real_env.cfg.num_gus, real_env.cfg.num_uavs
 
@@ -539,7 +543,12 @@ def _initial_state(real_env, cfg: SlamConfig, members, real_params, pcfg) -> sla
         )
 
     seed_keys = jnp.stack([jax.random.PRNGKey(s) for *_, s in members])
-    return jax.jit(jax.vmap(one))(seed_keys, real_params)
+    init = jax.vmap(one)
+    return (
+        jax.eval_shape(init, seed_keys, real_params)
+        if abstract
+        else jax.jit(init)(seed_keys, real_params)
+    )
 
 
 def _example_twin(real_env, cfg: SlamConfig):
