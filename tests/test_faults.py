@@ -3,7 +3,9 @@
 Two levels. The checkpoint writer itself is killed (SIGKILL) at 20 random instants while it
 saves round after round: every time, what is on disk loads as ONE round, arrays and metadata
 alike. Then a real ``jaxdt train`` is killed at 20 instants over its saves and resumed after
-each: its finished run equals the uninterrupted one.
+each: its finished run equals the uninterrupted one (a ``python -m jaxdt`` of its own). The
+killed and resumed processes run the CLI's ``main`` in children of a forkserver that imported it
+once, so each of the 22 starts costs the resume, not the imports.
 """
 
 from __future__ import annotations
