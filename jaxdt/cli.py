@@ -301,7 +301,7 @@ def deployment_animation(cfg, run, path: pathlib.Path, slots: int = 100) -> path
     from jaxdt.experiments import animation
     from jaxdt.rl import ppo
 
-    env, params = jaxdt.make("SecureUAV-v0", **{**cfg.scenario, "observation": cfg.observation})
+    env, params = jaxdt.make("SecureUAV-v0", **cfg.policy_scenario)
     pcfg = cfg.ideal_learner() if cfg.method == "ideal-ppo" else cfg.twin_learner()
     act = ppo.make_policy_act(pcfg, env, params)
     key = jax.random.PRNGKey(10_000 + cfg.seed)

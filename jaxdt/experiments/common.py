@@ -98,7 +98,7 @@ def evaluate_run(
     cfg: slam.SlamConfig, checkpoint: pathlib.Path, slots: int = 200, seed: int = 123
 ) -> dict:
     """Deploy a saved run's policy in the real env (fresh key) and summarise it."""
-    env, params = jaxdt.make("SecureUAV-v0", **{**cfg.scenario, "observation": cfg.observation})
+    env, params = jaxdt.make("SecureUAV-v0", **cfg.policy_scenario)
     pcfg = cfg.ppo_config(cfg.twin_timesteps)
     actor, critic, _ = ppo.make_actor_critic(pcfg, env, params)
     _, st = env.reset(jax.random.PRNGKey(0), params)

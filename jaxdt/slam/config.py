@@ -130,6 +130,12 @@ class SlamConfig:
         return self.scenario_config().observation
 
     @property
+    def policy_scenario(self) -> dict:
+        """``scenario`` with the observation the method's policy was trained on: the overrides of
+        the real env its policy is deployed in."""
+        return {**self.scenario, "observation": self.observation}
+
+    @property
     def real_interactions(self) -> int:
         """The DT methods' real-interaction budget: every LE-UAV report of every deployed slot."""
         return self.rounds * self.deploy_slots * self.scenario_config().num_uavs

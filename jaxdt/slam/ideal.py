@@ -30,9 +30,8 @@ def run_batch(
     [S, U] (the training rollouts' mean); ``timings["train"]``: [1] wall seconds.
     """
     t0 = time.perf_counter()
-    obs = {"observation": cfg.observation}  # "ideal", whatever the scenario's
-    env, _ = jaxdt.make("SecureUAV-v0", **{**cfg.scenario, **obs})
-    scen = scenario_configs(env, cfg, scenarios, num_seeds, obs)
+    env, _ = jaxdt.make("SecureUAV-v0", **cfg.policy_scenario)  # "ideal", whatever the scenario's
+    scen = scenario_configs(env, cfg, scenarios, num_seeds, {"observation": cfg.observation})
     params = _stack([env.make_params(c) for c in scen])
     pcfg = cfg.ideal_learner()
     key = (env, pcfg)
