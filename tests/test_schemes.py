@@ -82,6 +82,10 @@ def test_the_three_figures_share_one_training(folders):
         assert (f[n] / f"{n}.png").stat().st_size > 10_000
     # the batch checkpointed under the experiment's cache: a new process resumes it
     assert list((out / ".cache" / "schemes-quick").glob("slam-*"))
+    # the twin policy's entropy after every round, per scheme and seed (the entropy study's)
+    (trained,) = [v for k, v in schemes._RUNS.items() if k[2] == "quick" and len(k[3]) == 3]
+    ent = np.asarray(trained["entropy"]["mode_switching"])
+    assert ent.shape == (2, schemes.base_config(size="quick").rounds) and (ent > 0).all()
 
 
 def _ev(ms, fj, nj, ea_ms, ea_nj):

@@ -105,6 +105,8 @@ def test_methods_of_a_seed_are_paired_and_differ_only_in_kappa(batch):
             np.testing.assert_allclose(h[k][s, 0], h[k][2 + s, 0], rtol=1e-6, err_msg=k)
     np.testing.assert_allclose(np.asarray(res.twin.kappa), [0.0, 0.0, 0.5, 0.5])
     assert (h["twin_bonus"][:2] == 0).all() and (h["twin_bonus"][2:] > 0).all()
+    # the twin policy's entropy after each round: a policy over discrete heads has some
+    assert h["twin_entropy"].shape == h["twin_return"].shape and (h["twin_entropy"] > 0).all()
 
 
 def test_a_batched_run_resumes_exactly(batch, tmp_path):

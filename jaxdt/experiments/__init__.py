@@ -18,6 +18,7 @@ _MODULES = {
     "kappa": "kappa",
     "heads": "heads",
     "association": "association",
+    "entropy": "entropy",
 }
 
 
@@ -43,6 +44,7 @@ SIZES = {
     "num-gus": _DECIDED,
     "twin": _DECIDED,
     "association": _DECIDED,
+    "entropy": _DECIDED,
 }
 
 

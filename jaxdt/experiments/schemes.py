@@ -84,7 +84,8 @@ def train_and_evaluate(
     and the env's info keys that the evaluation reports.
 
     -> {"seeds": [S], "eval": {scheme: {metric: {mode: [S]}}}, "traces": {scheme: [per seed]},
-    "jamming": {scheme: {mode: [S, Z]}}, "wall_s": {"dt-slam", "eval"}}."""
+    "jamming": {scheme: {mode: [S, Z]}}, "entropy": {scheme: [S][rounds]}, "wall_s": {"dt-slam",
+    "eval"}}."""
     schemes, metrics = tuple(schemes), tuple(metrics)
     memo = (repr(base), seeds, size, schemes, metrics)
     if memo in _RUNS:
@@ -111,7 +112,7 @@ def train_and_evaluate(
     greedy = rollout.deploy_traces_batch(env, params, acts["greedy"], actor, keys, SLOTS[size])
     jam = {"greedy": greedy["jam"].mean(axis=1), "sampled": tr["jam"].mean(axis=1)}  # [R, Z]
     per_run = {m: claims_lib.values(ev, m) for m in metrics}
-    out = {"seeds": seed_list, "eval": {}, "traces": {}, "jamming": {}}
+    out = {"seeds": seed_list, "eval": {}, "traces": {}, "jamming": {}, "entropy": {}}
     for s in schemes:
         idx = [i for i in range(len(res)) if res.variants[i]["jam_scheme"] == s]
         assert [res.seeds[i] for i in idx] == seed_list  # variant-major, then seed: paired
@@ -121,6 +122,8 @@ def train_and_evaluate(
         }
         out["traces"][s] = [jax.tree.map(lambda a, i=i: a[i], tr) for i in idx]
         out["jamming"][s] = {mode: jam[mode][idx] for mode in evaluation.MODES}
+        # the twin policy's entropy at the end of each round, [S, rounds]
+        out["entropy"][s] = np.asarray(res.history["twin_entropy"])[idx].tolist()
     out["wall_s"] = {
         "dt-slam": float(sum(np.sum(v) for v in res.timings.values())),
         "eval": time.perf_counter() - t0,

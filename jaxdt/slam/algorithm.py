@@ -42,7 +42,7 @@ from jaxdt.twin import models
 # a table: one row per line reads better than one item per line
 HISTORY_KEYS = (
     "secure_throughput", "throughput", "eavesdropped", "reward", "samples", "channel_error_db",
-    "twin_return", "twin_mismatch", "twin_bonus",
+    "twin_return", "twin_mismatch", "twin_bonus", "twin_entropy",
 )  # fmt: skip
 PHASES = ("deploy", "fit", "train")
 
@@ -369,7 +369,12 @@ def run_batch(
                 f"the checkpoint in {checkpoint_dir} was written by a different configuration "
                 "or batch (only rounds and log may change on resume)"
             )
-        history = {k: [np.asarray(v) for v in meta["history"][k]] for k in history}
+        done = len(meta["history"]["interactions"])
+        # an entry the checkpoint's code did not record reads as NaN for its rounds
+        history = {
+            k: [np.asarray(v) for v in meta["history"].get(k, [np.full(size, np.nan)] * done)]
+            for k in history
+        }
         timings = {k: list(meta["timings"][k]) for k in timings}
         warm, first = slam_state.warm_from_json(meta["warm"]), meta["round"] + 1
         _print(
@@ -467,6 +472,8 @@ def run_batch(
             "twin_return": m["episode_return"][:, -1],
             "twin_mismatch": m["mismatch"].mean(axis=1),
             "twin_bonus": m["bonus"].mean(axis=1),
+            # the policy's entropy (nats, every head together) after the round's last update
+            "twin_entropy": m["entropy"][:, -1],
         }
         row = {k: np.asarray(v) for k, v in row.items()}
         history["interactions"].append(np.asarray((r + 1) * cfg.deploy_slots * z))
