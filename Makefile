@@ -14,7 +14,7 @@ LOCK_EXTRAS := test,bench,profile
 LOCK_VENV ?= /tmp/jaxdt-lock-venv
 PIP = $(BIN)/python -m pip install -q -c $(LOCK)
 
-.PHONY: venv install install-test install-bench install-sb3 run test bench lock clean
+.PHONY: venv install install-test install-bench install-sb3 run test bench reproduce-docs lock clean
 
 $(BIN)/python:
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)' || { \
@@ -50,6 +50,26 @@ test: install-test
 
 bench: install-bench
 	$(BIN)/python benchmarks/env_throughput.py
+
+# What docs/results holds, at the sizes and seed counts it was run at (16 seeds for the headline
+# claims, 8 for the secondary figures and studies), one experiment after another into $(OUT).
+# About 6.5 hours on a 2-core machine; each experiment resumes from its cache under
+# $(OUT)/.cache, so a stopped run is continued by running the target again. Then copy each
+# folder's summary JSON to docs/results/ and its figure to docs/figures/, and run `jaxdt report`.
+OUT ?= runs
+REPRODUCE_DOCS := \
+  "convergence --size medium --seeds 16" "convergence --size medium --preset paper --seeds 16" \
+  "schemes --size medium --seeds 16" "uav-throughput --size medium --seeds 16" \
+  "trajectories --size medium --seeds 16" "heads --size medium --seeds 16" \
+  "stackelberg --size full --seeds 8" "stackelberg --size long --seeds 8" \
+  "jamming-power --size medium --seeds 8" "schemes-budget --size medium --seeds 8" \
+  "kappa --size medium --seeds 8" "association --size medium --seeds 8" \
+  "entropy --size medium --seeds 8" "num-gus --size medium --seeds 8" \
+  "twin --size medium --seeds 16"
+reproduce-docs: install
+	@for spec in $(REPRODUCE_DOCS); do \
+	  echo "jaxdt reproduce $$spec --out $(OUT)"; $(BIN)/jaxdt reproduce $$spec --out $(OUT) || exit 1; \
+	done
 
 # A fresh venv, the package with every locked extra, then `pip freeze`: exact pins, no index URLs.
 # The SB3 lock is resolved on top of it (a dry run: torch's wheels are not downloaded) and holds
