@@ -218,3 +218,33 @@ def test_a_game_result_renders_its_phase_gains_and_diagnostic():
     text = report.render_experiment("stackelberg", data)
     assert "| no_jamming | 2 | follower | 2.000 | 2.500 | +0.500 ± 0.100 | +25.0% ± 5.0% |" in text
     assert "| no_jamming | leader | +0.500 ± 0.100 |" in text
+
+
+def _reproduce_docs_specs() -> list[str]:
+    """The ``make reproduce-docs`` list: every quoted ``jaxdt reproduce`` argument string."""
+    import re
+
+    text = (report.ROOT / "Makefile").read_text()
+    block = text[text.index("REPRODUCE_DOCS :=") : text.index("reproduce-docs: install")]
+    return re.findall(r'"([^"]+)"', block)
+
+
+def test_make_reproduce_docs_reruns_every_result_file_at_its_size_and_seeds():
+    """Each committed result file is what one entry of ``make reproduce-docs`` writes: the same
+    experiment, size, preset and seed count (so the target regenerates docs/results as it is)."""
+    import shlex
+
+    from jaxdt import experiments
+
+    entries = set()
+    for spec in _reproduce_docs_specs():
+        words = shlex.split(spec)
+        name, opts = words[0], dict(zip(words[1::2], words[2::2], strict=True))
+        assert name in experiments.names(), name
+        preset = opts.get("--preset", "default")
+        tag = name if preset == "default" else f"{name}-{preset}"
+        size = opts["--size"]
+        entries.add((tag if size == "full" else f"{tag}-{size}", int(opts["--seeds"])))
+    for path in sorted(report.RESULTS_DIR.glob("*.json")):
+        data = json.loads(path.read_text())
+        assert (data["experiment"], data["seeds"]) in entries, path.name
