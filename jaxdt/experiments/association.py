@@ -144,6 +144,27 @@ def claims(ev: dict) -> list[dict]:
     return out
 
 
+def mode_bars(ax, ev: dict, metric: str, arms, width: float, colors: dict, text) -> None:
+    """Greedy (solid) and sampled (light) bars of ``metric`` per scheme of ``PAIR`` for each arm
+    (a head here, an entropy coefficient in ``entropy``), mean ± 95% CI; ``ev`` keyed by
+    ``label(scheme, arm)``, ``text(arm)`` the legend's name of an arm."""
+    x = np.arange(len(PAIR), dtype=float)
+    bars = [(arm, m) for arm in arms for m in evaluation.MODES]
+    for i, (arm, mode) in enumerate(bars):
+        cis = [claims_lib.ci(ev[label(s, arm)][metric][mode]) for s in PAIR]
+        ax.bar(
+            x + (i - (len(bars) - 1) / 2) * width,
+            [c["mean"] for c in cis],
+            width,
+            yerr=[c["ci95"] or 0.0 for c in cis],
+            capsize=3,
+            color=colors[arm],
+            alpha=1.0 if mode == "greedy" else 0.5,
+            label=f"{text(arm)}, {mode}",
+        )
+    ax.set_xticks(x, [schemes.SHORT[s] for s in PAIR])
+
+
 def figure(ev: dict, seeds: int, path: pathlib.Path) -> pathlib.Path:
     """Held-out reward, secure throughput and data collected per scheme and head, greedy and
     sampled bars."""
@@ -155,21 +176,7 @@ def figure(ev: dict, seeds: int, path: pathlib.Path) -> pathlib.Path:
     fig, axes = plots.figure(len(panels), figsize=(16, 4.5))
     width = 0.8 / (2 * len(HEADS))
     for ax, (metric, ylabel) in zip(axes, panels):
-        x = np.arange(len(PAIR), dtype=float)
-        bars = [(h, m) for h in HEADS for m in evaluation.MODES]
-        for i, (head, mode) in enumerate(bars):
-            cis = [claims_lib.ci(ev[label(s, head)][metric][mode]) for s in PAIR]
-            ax.bar(
-                x + (i - (len(bars) - 1) / 2) * width,
-                [c["mean"] for c in cis],
-                width,
-                yerr=[c["ci95"] or 0.0 for c in cis],
-                capsize=3,
-                color=HEAD_COLORS[head],
-                alpha=1.0 if mode == "greedy" else 0.5,
-                label=f"{HEAD_TEXT[head]}, {mode}",
-            )
-        ax.set_xticks(x, [schemes.SHORT[s] for s in PAIR])
+        mode_bars(ax, ev, metric, HEADS, width, HEAD_COLORS, lambda h: HEAD_TEXT[h])
         ax.axhline(0.0, color="k", linewidth=0.5)
         ax.set(xlabel="jamming scheme", ylabel=f"held-out {ylabel}")
         ax.set_title(f"{ylabel}, mean ± 95% CI (n={seeds})", fontsize=9)
@@ -224,5 +231,6 @@ __all__ = [
     "claims",
     "head_config",
     "label",
+    "mode_bars",
     "run",
 ]

@@ -169,22 +169,10 @@ def figure(ev: dict, entropy: dict, seeds: int, path: pathlib.Path) -> pathlib.P
     """Left: held-out reward per scheme and arm, greedy and sampled bars. Right: the twin
     policy's entropy after each round, mean ± 95% CI per scheme and arm."""
     fig, (ax, ax_h) = plots.figure(2, figsize=(13, 4.5))
-    bars = [(arm, mode) for arm in ARMS for mode in evaluation.MODES]
-    width = 0.8 / len(bars)
-    x = np.arange(len(PAIR), dtype=float)
-    for i, (arm, mode) in enumerate(bars):
-        cis = [claims_lib.ci(ev[label(s, arm)]["reward"][mode]) for s in PAIR]
-        ax.bar(
-            x + (i - (len(bars) - 1) / 2) * width,
-            [c["mean"] for c in cis],
-            width,
-            yerr=[c["ci95"] or 0.0 for c in cis],
-            capsize=3,
-            color=ARM_COLORS[arm],
-            alpha=1.0 if mode == "greedy" else 0.5,
-            label=f"ent_coef {ARMS[arm]:g}, {mode}",
-        )
-    ax.set_xticks(x, [schemes.SHORT[s] for s in PAIR])
+    width = 0.8 / (len(ARMS) * len(evaluation.MODES))
+    association.mode_bars(
+        ax, ev, "reward", ARMS, width, ARM_COLORS, lambda arm: f"ent_coef {ARMS[arm]:g}"
+    )
     ax.axhline(0.0, color="k", linewidth=0.5)
     ax.set(xlabel="jamming scheme", ylabel="held-out reward per slot")
     ax.set_title(f"schedule head, mean ± 95% CI (n={seeds})", fontsize=9)
