@@ -19,6 +19,7 @@ _MODULES = {
     "heads": "heads",
     "association": "association",
     "entropy": "entropy",
+    "max-weight": "maxweight",
 }
 
 
@@ -45,6 +46,7 @@ SIZES = {
     "twin": _DECIDED,
     "association": _DECIDED,
     "entropy": _DECIDED,
+    "max-weight": _DECIDED,
 }
 
 

@@ -138,6 +138,28 @@ def head_claims(per: dict) -> list[dict]:
     return out
 
 
+def mode_figure(per: dict, names, seeds: int, path: pathlib.Path, arms) -> pathlib.Path:
+    """Bars of held-out reward and of data queued at the GUs per action mode (``names``), one
+    colour per scheme of ``arms``, from ``per[scheme][mode][metric]`` [S]."""
+    fig, axes = plots.figure(2, figsize=(13, 4.5))
+    x = np.arange(len(names))
+    width = 0.8 / len(arms)
+    for ax, metric in zip(axes, ("reward", "queued")):
+        for j, s in enumerate(arms):
+            cis = [claims_lib.ci(per[s][m][metric]) for m in names]
+            mean = np.asarray([c["mean"] for c in cis], float)
+            half = np.asarray([c["ci95"] or 0.0 for c in cis], float)
+            ax.bar(
+                x + (j - (len(arms) - 1) / 2) * width, mean, width, yerr=half, capsize=2,
+                color=plots.COLORS[s], label=s,
+            )  # fmt: skip
+        ax.set_xticks(x, names, rotation=45, ha="right", fontsize=8)
+        what = {"reward": "reward per slot", "queued": "Mbit queued at the GUs per slot"}[metric]
+        ax.set(ylabel=f"held-out {what}", title=f"{what}, mean ± 95% CI (n={seeds})")
+        ax.legend(fontsize=8)
+    return plots.save(fig, path, dpi=120)
+
+
 def run(
     name: str = NAME,
     out="runs",
@@ -170,23 +192,7 @@ def run(
         for s in schemes.SCHEMES
     }
     result["claims"] = head_claims(per)
-    fig, axes = plots.figure(2, figsize=(13, 4.5))
-    x = np.arange(len(names))
-    width = 0.8 / len(schemes.SCHEMES)
-    for ax, metric in zip(axes, ("reward", "queued")):
-        for j, s in enumerate(schemes.SCHEMES):
-            cis = [claims_lib.ci(per[s][m][metric]) for m in names]
-            mean = np.asarray([c["mean"] for c in cis], float)
-            half = np.asarray([c["ci95"] or 0.0 for c in cis], float)
-            ax.bar(
-                x + (j - 1) * width, mean, width, yerr=half, capsize=2,
-                color=plots.COLORS[s], label=s,
-            )  # fmt: skip
-        ax.set_xticks(x, names, rotation=45, ha="right", fontsize=8)
-        what = {"reward": "reward per slot", "queued": "Mbit queued at the GUs per slot"}[metric]
-        ax.set(ylabel=f"held-out {what}", title=f"{what}, mean ± 95% CI (n={seeds})")
-        ax.legend(fontsize=8)
-    plots.save(fig, folder / f"{name}.png", dpi=120)
+    mode_figure(per, names, seeds, folder / f"{name}.png", schemes.SCHEMES)
     total = time.perf_counter() - t_start
     walls = {"train or load": t_eval - t_start, "eval": wall_eval}
     result["wall_s_by_part"] = walls

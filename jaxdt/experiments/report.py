@@ -43,7 +43,7 @@ DECIMALS = 3
 # studies beyond the paper's own setting (why a claim came out as it did; RPPO under another
 # bonus scale and EA model; which head a policy's sampling noise carries): their claims go to
 # docs/RESULTS.md only, so the README's verdict table keeps the paper's claims as they stand
-DIAGNOSTICS = ("schemes-budget", "kappa", "heads", "association", "entropy")
+DIAGNOSTICS = ("schemes-budget", "kappa", "heads", "association", "entropy", "max-weight")
 # heads: the metrics with a table by action mode
 MODE_METRICS = {
     "reward": "reward per slot",
