@@ -23,7 +23,7 @@ from jaxdt.validation import check, check_keys, in_range, interval, is_int, is_n
 JAM_SCHEMES = ("mode_switching", "fixed_jamming", "no_jamming")
 FOLLOWERS = ("best_response", "static", "patrol", "follow_nearest", "learned")
 OBSERVATIONS = ("partial", "ideal", "served")
-ASSOCIATIONS = ("per_gu", "schedule")  # the association head: envs.actions [I-24]
+ASSOCIATIONS = ("per_gu", "schedule", "max_weight")  # the association: envs.actions [I-24], [I-26]
 
 _INF = math.inf
 
@@ -95,7 +95,8 @@ class ScenarioConfig:
     rate_scale: float = 20.0  # Mbit/s used to normalise rates in the observation
     # --- action space ----------------------------------------------------------------------------
     # "per_gu": one choice per GU (idle or a UAV); "schedule": one choice per UAV (idle or a GU),
-    # Sigma_q x_{q,z} <= 1, the literal reading of (3) [I-24]
+    # Sigma_q x_{q,z} <= 1, the literal reading of (3) [I-24]; "max_weight": no association
+    # head, the env schedules each slot by max-weight from what the UAVs know [I-26]
     association: str = "per_gu"
 
     def __post_init__(self):

@@ -1,12 +1,14 @@
-"""The max-weight schedule (against a NumPy reference of the greedy matching), the served
-observation's layout it reads, ``MaxWeightAct`` and ``jaxdt reproduce max-weight`` on untrained
-policies (its training is the association experiment's batch, tested in test_association.py)."""
+"""The max-weight schedule (against a NumPy reference of the greedy matching), the env that
+schedules by it (``association="max_weight"``), the served observation's layout it reads,
+``MaxWeightAct`` and ``jaxdt reproduce max-weight`` on untrained policies (its training is the
+association experiment's and ``schemes.train_and_evaluate``, tested in their files)."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,7 +16,8 @@ import pytest
 
 import jaxdt
 from jaxdt import evaluation, physics
-from jaxdt.envs import actions
+from jaxdt.envs import actions, secure_uav
+from jaxdt.envs.twin import TwinUAV
 from jaxdt.experiments import association, maxweight, report, schemes
 from jaxdt.experiments import claims as claims_lib
 from jaxdt.rl import ppo
@@ -23,7 +26,7 @@ from jaxdt.rollout import PolicyAct
 
 def _reference(rate, age, serving) -> np.ndarray:
     """Greedy max-weight matching, one pair at a time, in NumPy."""
-    w = (np.asarray(age)[:, None] + maxweight.AGE_FLOOR) * rate * np.asarray(serving)[None, :]
+    w = (np.asarray(age)[:, None] + actions.AGE_FLOOR) * rate * np.asarray(serving)[None, :]
     schedule = np.zeros(rate.shape[1], int)
     for _ in range(rate.shape[1]):
         q, z = np.unravel_index(np.argmax(w), w.shape)
@@ -39,15 +42,15 @@ def test_max_weight_schedule_by_hand():
     rate = np.array([[5.0, 1.0, 0.0], [1.0, 4.0, 0.0], [2.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
     age = np.array([0.0, 3.0, 1.0, 9.0])  # GU 3 waits longest but no UAV reaches it
     # UAV 1 takes GU 1 (weight 12), UAV 0 then GU 2 (2 > GU 0's 0.005); UAV 2 jams: idle
-    got = maxweight.max_weight_schedule(jnp.asarray(rate), jnp.asarray(age), jnp.array([1, 1, 0]))
+    got = actions.max_weight_schedule(jnp.asarray(rate), jnp.asarray(age), jnp.array([1, 1, 0]))
     np.testing.assert_array_equal(got, [3, 2, 0])
     # a GU just served (age 0) is still taken, by rate, when nobody else is reachable
-    got = maxweight.max_weight_schedule(jnp.asarray(rate[:1]), jnp.zeros(1), jnp.ones(3))
+    got = actions.max_weight_schedule(jnp.asarray(rate[:1]), jnp.zeros(1), jnp.ones(3))
     np.testing.assert_array_equal(got, [1, 0, 0])
 
 
 def test_max_weight_schedule_equals_the_reference_and_keeps_one_uav_per_gu():
-    schedule = jax.jit(maxweight.max_weight_schedule)
+    schedule = jax.jit(actions.max_weight_schedule)
     rng = np.random.default_rng(0)
     for _ in range(40):
         q, z = rng.integers(1, 9), rng.integers(1, 5)
@@ -60,6 +63,35 @@ def test_max_weight_schedule_equals_the_reference_and_keeps_one_uav_per_gu():
         assert len(set(picked)) == len(picked)  # (1): a GU has at most one UAV
         assert np.all(got[serving == 0] == 0)  # (3): a jamming UAV collects nothing
         assert all(rate[g - 1, k] > 0 for k, g in enumerate(got) if g > 0)
+
+
+def test_the_env_schedules_by_max_weight_and_the_twin_steps_the_same_transition():
+    scen = {"num_gus": 6, "num_uavs": 3, "episode_length": 12}
+    env, params = jaxdt.make("SecureUAV-v0", **scen, association="max_weight")
+    by_hand, _ = jaxdt.make("SecureUAV-v0", **scen, association="schedule")
+    assert set(env.action_space(params).spaces) == {"move", "mode", "next_hop"}
+    assert set(env.action_mask(None, params)) == {"mode", "next_hop"}
+    space = env.action_space(params)
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    transition, by_hand_transition = jax.jit(env.transition), jax.jit(by_hand.transition)
+    served = set()
+    for i in range(10):
+        ka, ke = jax.random.split(jax.random.PRNGKey(i + 1))
+        action = space.sample(ka)
+        exo = env.sample_exogenous(ke, state, params)
+        age = state.since_served / params.max_steps_in_episode
+        rate = secure_uav.measured_rates(state, params)
+        serving = actions.serving_uavs(action["mode"], params)
+        schedule = actions.max_weight_schedule(rate, age, serving)
+        # the env's own schedule is the one a schedule action would give by hand
+        got, out, _ = transition(state, action, exo, params)
+        want, _, _ = by_hand_transition(state, {**action, "schedule": schedule}, exo, params)
+        chex.assert_trees_all_close(got, want, rtol=1e-6, atol=1e-6)
+        served |= set(np.flatnonzero(np.asarray(out.collected).sum(axis=1) > 0))
+        state = got
+    assert len(served) > 3  # the ages move the schedule on: not the same GUs every slot
+    # the twin inherits the transition, so it schedules by the same rule in every twin slot
+    assert TwinUAV.transition is secure_uav.SecureUAV.transition
 
 
 def _tiny():
@@ -116,40 +148,81 @@ def test_max_weight_act_replaces_only_the_schedule(served):
         np.testing.assert_array_equal(ruled["schedule"], ref)
 
 
-def test_the_experiment_evaluates_every_mode_on_the_protocols_episodes(
+def _random_actors(cfg, runs: int, seed: int):
+    """Untrained actors [runs, ...] of ``cfg``'s learner and env (its policy's observation)."""
+    pcfg = cfg.twin_learner()
+    env, params = jaxdt.make("SecureUAV-v0", **cfg.policy_scenario)
+    init = ppo.make_train(pcfg, env, params).init
+    keys = jax.random.split(jax.random.PRNGKey(seed), runs)
+    return jax.vmap(lambda k: init(k).train.params["actor"])(keys)
+
+
+def test_the_experiment_evaluates_every_arm_on_the_protocols_episodes(
     served, tmp_path, monkeypatch
 ):
     base, cfg = served[:2]
     seeds = [0, 1]
     variants = [{"jam_scheme": s} for s in maxweight.PAIR for _ in seeds]
     runs = [s for _ in maxweight.PAIR for s in seeds]
-    pcfg = cfg.twin_learner()
-    env, params = jaxdt.make("SecureUAV-v0", **cfg.policy_scenario)
-    init = ppo.make_train(pcfg, env, params).init
-    keys = jax.random.split(jax.random.PRNGKey(5), len(runs))
-    actor = jax.vmap(lambda k: init(k).train.params["actor"])(keys)
+    actor = _random_actors(cfg, len(runs), 5)
+    faked = {}
+
+    def train_and_evaluate(arm_cfg, n, size, cache, schemes, metrics):
+        # the schemes experiment's function on untrained policies: its evaluation, its shape
+        assert n == 2 and tuple(schemes) == maxweight.PAIR and size == "quick"
+        arm = arm_cfg.scenario.get("association", "per_gu")
+        pol = _random_actors(arm_cfg, len(runs), 7)
+        ev = claims_lib.evaluate(
+            arm_cfg, arm_cfg.twin_learner(), arm_cfg.observation, pol, runs, size,
+            variants=variants, metrics=metrics,
+        )  # fmt: skip
+        faked[arm] = (cache, ev)
+        per = {
+            s: {m: {mode: ev[mode][m]["values"][2 * i : 2 * i + 2] for mode in evaluation.MODES}
+                for m in metrics}
+            for i, s in enumerate(schemes)
+        }  # fmt: skip
+        return {"eval": per, "wall_s": {"dt-slam": 1.0, "eval": 1.0}}
+
     monkeypatch.setattr(maxweight, "trained", lambda *a: (actor, runs, variants))
+    monkeypatch.setattr(schemes, "train_and_evaluate", train_and_evaluate)
     monkeypatch.setattr(schemes, "base_config", lambda quick=False, size=None: base)
     folder = maxweight.run(out=str(tmp_path), quick=True)
     data = json.loads((folder / "max-weight.json").read_text())
     assert data["experiment"] == "max-weight-quick" and data["seeds"] == 2
     assert data["modes"] == list(maxweight.MODES)
-    ref = claims_lib.evaluate(cfg, pcfg, "served", actor, runs, "quick", variants=variants)
+    # the per-GU head from the association study's cache, the max-weight learner from its own
+    assert set(faked) == {"per_gu", "max_weight"}
+    assert faked["per_gu"][0].name == "association-quick"
+    assert faked["max_weight"][0].name == "max-weight-quick"
+    want_methods = {maxweight.label(s, a) for s in maxweight.PAIR for a in maxweight.ARMS}
+    assert set(data["methods"]) == want_methods
+    ref = claims_lib.evaluate(
+        cfg, cfg.twin_learner(), "served", actor, runs, "quick", variants=variants
+    )
     for i, s in enumerate(maxweight.PAIR):
-        per = data["methods"][s]["per_mode"]
+        per = data["methods"][maxweight.label(s, maxweight.HEAD)]["per_mode"]
+        assert list(per) == data["modes"]
         for mode in evaluation.MODES:  # the protocol's two modes: its episodes, its numbers
             got = per[mode]["reward"]["values"]
             want = np.asarray(ref[mode]["reward"]["values"])[2 * i : 2 * i + 2]
             np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
-        # an untrained policy's schedule is noise; the rule serves GUs it reaches
         for m in data["modes"]:
             assert set(per[m]) == set(maxweight.METRICS)
             assert all(np.isfinite(per[m]["reward"]["values"]))
-    assert len(data["claims"]) == 3 * len(maxweight.PAIR) + 1
+        mw = data["methods"][maxweight.label(s, "max_weight")]
+        got = mw["per_mode"]["greedy"]["reward"]["values"]
+        np.testing.assert_allclose(
+            got, faked["max_weight"][1]["greedy"]["reward"]["values"][2 * i : 2 * i + 2]
+        )
+        assert set(mw["per_mode"]) == set(evaluation.MODES)
+    assert len(data["claims"]) == 6 * len(maxweight.PAIR) + 2
     c = data["claims"][0]
-    ms = data["methods"]["mode_switching"]["per_mode"]
-    diff = np.subtract(ms[c["a"]]["reward"]["values"], ms[c["b"]]["reward"]["values"])
-    assert c["a"] == "max-weight, rest greedy" and c["b"] == "sampled"
+    sv = data["methods"][maxweight.label("mode_switching", maxweight.HEAD)]["per_mode"]
+    diff = np.subtract(
+        sv["max-weight, rest greedy"]["reward"]["values"], sv["sampled"]["reward"]["values"]
+    )
+    assert c["a"] == "mode_switching@served max-weight, rest greedy"
     assert c["diff_mean"] == pytest.approx(float(np.mean(diff)))
     assert (folder / "max-weight.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = report.render_experiment("max-weight-quick", data)

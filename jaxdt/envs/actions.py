@@ -11,6 +11,8 @@ An action is a dict:
             of ``assoc``): each UAV serves at most one GU per slot, Sigma_q x_{q,z} <= 1, the
             literal reading of (3). A categorical per UAV can put all its mass on one GU, so a
             deterministic schedule is one of its policies [I-24]
+  (neither): ``association="max_weight"``: the action has no association; the env schedules
+            each slot itself (``max_weight_schedule``) and decodes it as a schedule [I-26]
 
 Which of ``assoc`` / ``schedule`` an action holds is its structure (a pytree key), so ``decode``
 needs no flag.
@@ -42,6 +44,8 @@ def action_space(cfg: ScenarioConfig) -> spaces.Dict:
     z, q = cfg.num_uavs, cfg.num_gus
     if cfg.association == "schedule":
         association = {"schedule": spaces.MultiDiscrete([q + 1] * z)}
+    elif cfg.association == "max_weight":
+        association = {}
     else:
         association = {"assoc": spaces.MultiDiscrete([z + 1] * q)}
     return spaces.Dict(
@@ -87,6 +91,40 @@ def _scheduled(schedule: jax.Array, serving: jax.Array, num_gus: int) -> jax.Arr
     return picked * (earlier == 0)
 
 
+AGE_FLOOR = 1e-3  # orders GUs served in the last slot (age 0) by rate, below every waiting GU
+
+
+def max_weight_schedule(rate: jax.Array, age: jax.Array, serving: jax.Array) -> jax.Array:
+    """rate [Q, Z] (G2U rates, 0 for padded GUs and UAVs; any positive scale), age [Q] (slots
+    since served / T), serving [Z] 0/1 -> schedule [Z] int (0 idle, k = GU k-1) [I-26].
+
+    Greedy max-weight matching: Z times, the (GU, serving UAV) pair of largest weight
+    (age + AGE_FLOOR) * rate among the GUs and UAVs not yet matched is matched; a UAV whose best
+    weight is 0 (no reachable GU) idles. The data waiting at a GU grows with its age, so this is
+    the classic queue-times-rate scheduler on what the UAVs know. Z is a handful: a scan."""
+    q_count, z_count = rate.shape
+    w = (age[:, None] + AGE_FLOOR) * rate * serving[None, :]
+
+    def pick(carry, _):
+        w, schedule = carry
+        q, z = jnp.unravel_index(jnp.argmax(w), w.shape)
+        ok = w[q, z] > 0.0
+        schedule = jnp.where(ok, schedule.at[z].set(q + 1), schedule)
+        taken = (jnp.arange(q_count)[:, None] == q) | (jnp.arange(z_count)[None, :] == z)
+        return (jnp.where(ok & taken, 0.0, w), schedule), None
+
+    (_, schedule), _ = jax.lax.scan(
+        pick, (w, jnp.zeros((z_count,), jnp.int32)), None, length=z_count
+    )
+    return schedule
+
+
+def serving_uavs(mode: jax.Array, params: EnvParams) -> jax.Array:
+    """[Z] 1 for the existing LE-UAVs that collect this slot (not jamming under the scheme)."""
+    jam = jamming_modes(mode, params) * params.uav_mask
+    return (1.0 - jam) * params.uav_mask
+
+
 def decode(action: dict, params: EnvParams) -> Decoded:
     """Map any action of the space to one that satisfies (1)-(3).
 
@@ -102,7 +140,7 @@ def decode(action: dict, params: EnvParams) -> Decoded:
     z_count = move.shape[0]
     active = params.uav_mask
     jam = jamming_modes(action["mode"], params) * active
-    serving = (1.0 - jam) * active
+    serving = serving_uavs(action["mode"], params)
     # associations (1), (3)
     if "schedule" in action:
         x = _scheduled(action["schedule"], serving, params.gu_mask.shape[0])
@@ -143,6 +181,8 @@ def action_mask(params: EnvParams, association: str = "per_gu") -> dict:
     table = other_uav_table(z_count)
     exists = jnp.concatenate([jnp.ones((1,), bool), uav])  # [F]
     next_hop = jnp.where(uav[:, None], exists[table], first[None, :z_count])
+    if association == "max_weight":  # no association head: the env schedules [I-26]
+        return {"mode": mode, "next_hop": next_hop}
     if association == "schedule":
         scheduled = jnp.concatenate([jnp.ones((1,), bool), gu])  # [Q+1]: idle or a real GU
         first_gu = jnp.arange(gu.shape[0] + 1) == 0

@@ -237,6 +237,8 @@ class SecureUAV(Environment):
 
     def transition(self, state: EnvState, action: dict, exo: Exogenous, params: EnvParams):
         """The deterministic slot given its random draws. -> (state', SlotOutcome, scalars dict)."""
+        if self.cfg.association == "max_weight":  # the env schedules, from what the UAVs know
+            action = {**action, "schedule": self.schedule(state, action["mode"], params)}
         dec = actions.decode(action, params)
         bs = bs_position(params)
         arrivals = exo.arrivals * params.gu_mask  # padded GUs generate nothing
@@ -323,6 +325,14 @@ class SecureUAV(Environment):
         )
         return pos, zero, speeding
 
+    def schedule(self, state: EnvState, mode: jax.Array, params: EnvParams) -> jax.Array:
+        """``association="max_weight"``: this slot's schedule [Z] (0 idle, k = GU k-1) by
+        max-weight over the last measured G2U rates and the service ages, for the UAVs that the
+        modes leave serving [I-26]."""
+        age = state.since_served / params.max_steps_in_episode
+        rate = measured_rates(state, params)
+        return actions.max_weight_schedule(rate, age, actions.serving_uavs(mode, params))
+
     # --- observation ---------------------------------------------------------------------------
     def get_obs(self, state: EnvState, params: EnvParams) -> jax.Array:
         """s^l(t) = {L, R, S, D} (Sec. IV-B), normalised. -> [obs_size] float32.
@@ -332,16 +342,11 @@ class SecureUAV(Environment):
         ``observation='ideal'`` appends the true GU queues and arrival rates (Ideal PPO);
         ``observation='served'`` appends each GU's slots since it was last served / T [I-25].
         """
-        p_gu = physics.dbm_to_watt(params.gu_power_dbm)
         p_uav = physics.dbm_to_watt(params.uav_power_dbm)
         noise = physics.dbm_to_watt(params.noise_dbm)
         bw = params.bandwidth_hz
         uav = params.uav_mask
-        r = (
-            physics.rate_mbps(p_gu * physics.db_to_linear(state.g2u_db), noise, bw)
-            * params.gu_mask[:, None]
-        )
-        r = r * uav[None, :]
+        r = measured_rates(state, params)
         u2f, _ = network.link_gains(state.uav_pos, state.ea_pos, params, bs_position(params))
         s = physics.rate_mbps(p_uav * u2f, noise, bw) * (
             1.0 - jnp.eye(*u2f.shape, k=1)
@@ -364,6 +369,15 @@ class SecureUAV(Environment):
         elif self.cfg.observation == "served":
             parts.append(state.since_served / params.max_steps_in_episode)
         return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
+
+
+def measured_rates(state: EnvState, params: EnvParams) -> jax.Array:
+    """The G2U rates (Mbit/s) of the last measured gains [Q, Z], 0 for padded GUs and UAVs: the
+    observation's R and what the max-weight schedule weighs."""
+    p_gu = physics.dbm_to_watt(params.gu_power_dbm)
+    noise = physics.dbm_to_watt(params.noise_dbm)
+    r = physics.rate_mbps(p_gu * physics.db_to_linear(state.g2u_db), noise, params.bandwidth_hz)
+    return r * params.gu_mask[:, None] * params.uav_mask[None, :]
 
 
 def served_age(since_served: jax.Array, collected: jax.Array, params: EnvParams) -> jax.Array:

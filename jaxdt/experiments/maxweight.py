@@ -1,34 +1,40 @@
-"""Is a good deterministic policy within the observation's reach? (issue #21, item 5): the
-schedule-and-age head's trained policies evaluated with a max-weight schedule in place of the
-association head.
+"""Is a good deterministic policy within reach, and does a learner get there with it? (issue
+#21, item 5): a max-weight schedule in place of the learned association, in evaluation and in
+training.
 
 The greedy policy (every head at its mode) of the jamming schemes collapses: its schedule
 serves the same GUs every slot while their data waits elsewhere (``association``). With the
 service age in the observation (``observation = "served"``, [I-25]) a deterministic schedule
 that serves every GU in turn is a function of what the policy observes, and still the trained
 policy's mode does not schedule. Two readings remain: PPO does not find such a mode because it
-optimises the sampled policy (a learner limit), or no deterministic schedule does well here
-(a property of the model). ``max-weight`` tells them apart with the classic scheduler of
-wireless networks, computed from the observation alone (``max_weight_schedule``): each serving
-LE-UAV takes, one pair at a time, the GU of largest weight w_qz = (age_q + 1e-3) r_qz, where
-age_q is the GU's slots since it was last served over T (what the policy observes; the data
-waiting at a GU grows with it) and r_qz the G2U rate of its last measurement; each GU goes to
-at most one UAV, and a jamming UAV takes none. Every other head is the trained policy's.
+optimises the sampled policy (a learner limit), or no deterministic schedule does well here (a
+property of the model). ``max-weight`` tells them apart with the classic scheduler of wireless
+networks (``actions.max_weight_schedule``): each serving LE-UAV takes, one pair at a time, the
+GU of largest weight (age_q + 1e-3) r_qz, where age_q is the GU's slots since it was last
+served over T (the data waiting at a GU grows with it) and r_qz the G2U rate of its last
+measurement; each GU goes to at most one UAV, and a jamming UAV takes none [I-26].
 
-It takes the association experiment's trained batch of that head (DT-RPPO under mode switching
-and fixed jamming, the same cache: when ``association`` ran under the same OUT and code, no
-training is repeated) and evaluates each policy on the protocol's held-out episodes under four
-action modes, every (run, mode) pair one batch of one compiled program:
+Three trained batches, DT-RPPO under mode switching and fixed jamming on the same seeds,
+worlds and keys:
 
-- ``sampled`` and ``greedy``: the protocol's two;
-- ``max-weight, rest greedy``: the rule's schedule, every other head at its mode (a
-  deterministic policy);
-- ``max-weight, rest sampled``: the rule's schedule, every other head sampled (the same draws).
+- ``per_gu`` and ``served``: the association experiment's per-GU head (the default) and
+  schedule-and-age head (its cache: when ``association`` ran under the same OUT and code, they
+  are not trained again);
+- ``max_weight``: ``ScenarioConfig.association = "max_weight"``, the paper's observation, no
+  association head: the env schedules by max-weight in every slot of the twin and of the real
+  env, and PPO learns the movement, jamming and relay heads around it.
+
+Every final policy is evaluated on the protocol's held-out episodes. The ``served`` policies
+are evaluated under four action modes (every (run, mode) pair one batch of one program): the
+protocol's ``sampled`` and ``greedy``; ``max-weight, rest greedy``, the rule's schedule from the
+observation with every other head at its mode (a deterministic policy); and ``max-weight, rest
+sampled``, the rule's schedule with the other heads sampled from the same draws.
 
 The claims (paired over seeds, per scheme; a diagnostic, in docs/RESULTS.md only): the
-deterministic policy against the sampled one and against the greedy one, the rule's schedule
-against the sampled schedule, and mode switching against fixed jamming under the deterministic
-policy.
+deterministic ``served`` policy against its sampled and greedy ones, the rule's schedule
+against the sampled schedule; the ``max_weight`` learner against the per-GU head (greedy and
+sampled) and its greedy policy against the best sampled one (``served``); mode switching
+against fixed jamming under both deterministic policies.
 """
 
 from __future__ import annotations
@@ -50,9 +56,11 @@ from jaxdt.rl import ppo
 
 NAME = "max-weight"
 HEAD = "served"  # the association study's head whose observation holds the service age
+# the trained batches: two of the association study's heads, and the learner around the rule
+ARMS = ("per_gu", HEAD, "max_weight")
+ARM_TEXT = {"per_gu": "per-GU head", HEAD: "schedule + age", "max_weight": "max-weight, trained"}
 PAIR = association.PAIR
 METRICS = association.METRICS
-AGE_FLOOR = 1e-3  # orders GUs served in the last slot (age 0) by rate, below every waiting GU
 # each mode: (the association from the rule, every other head at its mode)
 MODES = {
     "sampled": (False, False),
@@ -60,30 +68,6 @@ MODES = {
     "max-weight, rest greedy": (True, True),
     "max-weight, rest sampled": (True, False),
 }
-
-
-def max_weight_schedule(rate: jax.Array, age: jax.Array, serving: jax.Array) -> jax.Array:
-    """rate [Q, Z] (G2U rates, 0 for padded GUs and UAVs; any positive scale), age [Q] (slots
-    since served, any positive scale), serving [Z] 0/1 -> schedule [Z] int (0 idle, k = GU k-1).
-
-    Greedy max-weight matching: Z times, the (GU, serving UAV) pair of largest weight
-    (age + AGE_FLOOR) * rate among the GUs and UAVs not yet matched is matched; a UAV whose best
-    weight is 0 (no reachable GU) idles. Z is a handful, so the Z picks are a scan."""
-    q_count, z_count = rate.shape
-    w = (age[:, None] + AGE_FLOOR) * rate * serving[None, :]
-
-    def pick(carry, _):
-        w, schedule = carry
-        q, z = jnp.unravel_index(jnp.argmax(w), w.shape)
-        ok = w[q, z] > 0.0
-        schedule = jnp.where(ok, schedule.at[z].set(q + 1), schedule)
-        taken = (jnp.arange(q_count)[:, None] == q) | (jnp.arange(z_count)[None, :] == z)
-        return (jnp.where(ok & taken, 0.0, w), schedule), None
-
-    (_, schedule), _ = jax.lax.scan(
-        pick, (w, jnp.zeros((z_count,), jnp.int32)), None, length=z_count
-    )
-    return schedule
 
 
 def observed(obs: jax.Array, num_gus: int, num_uavs: int) -> tuple[jax.Array, jax.Array]:
@@ -130,7 +114,7 @@ class MaxWeightAct:
         action = self.head.to_action(raw)
         serving = (1.0 - actions.jamming_modes(action["mode"], scheme) * uav_mask) * uav_mask
         rate, age = observed(obs, self.num_gus, self.num_uavs)
-        ruled = max_weight_schedule(rate, age, serving).astype(action["schedule"].dtype)
+        ruled = actions.max_weight_schedule(rate, age, serving).astype(action["schedule"].dtype)
         return {**action, "schedule": jnp.where(rule, ruled, action["schedule"])}
 
 
@@ -139,6 +123,13 @@ def trained(base, seeds: int, cache_dir):
     -> (actor params [R, ...], seeds [R], variants [R])."""
     res = schemes.batch(association.head_config(base, HEAD), seeds, cache_dir, schemes=PAIR)
     return res.policy["actor"], list(res.seeds), list(res.variants)
+
+
+def arm_config(base, arm: str):
+    """The size's DT-RPPO run of arm ``arm`` (``ARMS``)."""
+    if arm in association.HEADS:
+        return association.head_config(base, arm)
+    return dataclasses.replace(base, scenario={**base.scenario, "association": "max_weight"})
 
 
 def evaluate(cfg, actor, seeds, variants, size: str) -> dict:
@@ -182,45 +173,56 @@ def evaluate(cfg, actor, seeds, variants, size: str) -> dict:
     return out
 
 
+def label(scheme: str, arm: str) -> str:
+    """The result's method key: ``"mode_switching@max_weight"``."""
+    return f"{scheme}@{arm}"
+
+
 def claims(per: dict) -> list[dict]:
-    """Per scheme: the deterministic policy (the rule's schedule, the rest at their modes)
-    against the sampled and the greedy policy, the rule's schedule against the sampled one
-    (the rest sampled); then MS against FJ under the deterministic policy."""
-    why = "(not in the paper: is a good deterministic policy in the observation's reach?)"
-    rows = (
-        ("max-weight, rest greedy", "sampled", "a deterministic policy at the sampled one's level"),
-        ("max-weight, rest greedy", "greedy", "the max-weight schedule mends the greedy policy"),
-        ("max-weight, rest sampled", "sampled", "max-weight above the sampled schedule"),
-    )
-    out = []
-    for s in PAIR:
-        for a, b, text in rows:
-            out.append(
-                claims_lib.claim(
-                    per[s][a]["reward"],
-                    per[s][b]["reward"],
-                    text=f"{text} ({s})",
-                    paper=why,
-                    a=a,
-                    b=b,
-                    metric=f"reward per slot ({s}, held-out)",
-                    direction=1,
-                )
-            )
-    ms, fj = PAIR
+    """``per[label][mode]["reward"]`` [S] -> the claims of the module's docstring."""
+    why = "(not in the paper: is a good deterministic policy in reach? issue #21 item 5)"
     det = "max-weight, rest greedy"
-    out.append(
-        claims_lib.claim(
-            per[ms][det]["reward"],
-            per[fj][det]["reward"],
-            text="mode switching above fixed jamming (max-weight, rest greedy)",
-            paper="mode switching best",
-            a=ms,
-            b=fj,
-            metric=f"reward per slot ({det}, held-out)",
-            direction=1,
+    rows = []  # (a label, a mode, b label, b mode, text)
+    for s in PAIR:
+        sv, pg, mw = label(s, HEAD), label(s, "per_gu"), label(s, "max_weight")
+        rows += [
+            (sv, det, sv, "sampled", "schedule + age: max-weight, rest greedy above sampled"),
+            (sv, det, sv, "greedy", "schedule + age: max-weight mends the greedy policy"),
+            (sv, "max-weight, rest sampled", sv, "sampled", "max-weight above sampled schedule"),
+            (mw, "greedy", pg, "greedy", "max-weight, trained: above the per-GU head"),
+            (mw, "sampled", pg, "sampled", "max-weight, trained: above the per-GU head"),
+            (mw, "greedy", sv, "sampled", "max-weight, trained: greedy above the best sampled"),
+        ]
+    out = []
+    for a, a_mode, b, b_mode, text in rows:
+        scheme = a.split("@")[0]
+        mode = f" ({a_mode})" if a_mode == b_mode else ""
+        out.append(
+            claims_lib.claim(
+                per[a][a_mode]["reward"],
+                per[b][b_mode]["reward"],
+                text=f"{text} ({scheme}){mode}",
+                paper=why,
+                a=f"{a} {a_mode}",
+                b=f"{b} {b_mode}",
+                metric="reward per slot (held-out)",
+                direction=1,
+            )
         )
-    )
+    ms, fj = PAIR
+    for arm, mode in ((HEAD, det), ("max_weight", "greedy")):
+        out.append(
+            claims_lib.claim(
+                per[label(ms, arm)][mode]["reward"],
+                per[label(fj, arm)][mode]["reward"],
+                text=f"mode switching above fixed jamming ({ARM_TEXT[arm]}, {mode})",
+                paper="mode switching best",
+                a=label(ms, arm),
+                b=label(fj, arm),
+                metric=f"reward per slot ({mode}, held-out)",
+                direction=1,
+            )
+        )
     return out
 
 
@@ -231,43 +233,84 @@ def run(
     seeds: int | None = None,
     size: str | None = None,
 ) -> pathlib.Path:
-    """Train (or load the association study's cache), evaluate every mode, decide; write
-    NAME.json and NAME.png."""
+    """Train (or load the association study's and this study's caches) every arm, evaluate,
+    decide; write NAME.json and NAME.png."""
     run_ = claims_lib.start(
         name, out, quick, seeds, size, claims_lib.MIN_SEEDS // 2, cache_name=association.NAME
     )
+    own_cache = pathlib.Path(out) / ".cache" / claims_lib.tag(name, "default", run_.size)
     base = schemes.base_config(size=run_.size)
-    cfg = association.head_config(base, HEAD)
+    per: dict = {}
+    walls: dict = {}
+    for arm in ("per_gu", "max_weight"):
+        cache = run_.cache if arm in association.HEADS else own_cache
+        res = schemes.train_and_evaluate(
+            arm_config(base, arm), run_.seeds, run_.size, cache, schemes=PAIR, metrics=METRICS
+        )
+        for s in PAIR:
+            per[label(s, arm)] = {
+                mode: {k: res["eval"][s][k][mode] for k in METRICS} for mode in evaluation.MODES
+            }
+        walls.update({f"{arm}/{k}": v for k, v in res["wall_s"].items()})
     t_train = time.perf_counter()
     actor, seed_list, variants = trained(base, run_.seeds, run_.cache)
     t_eval = time.perf_counter()
-    per = evaluate(cfg, actor, seed_list, variants, run_.size)
-    wall_eval = time.perf_counter() - t_eval
+    served = evaluate(arm_config(base, HEAD), actor, seed_list, variants, run_.size)
+    walls.update({f"{HEAD}/train or load": t_eval - t_train})
+    walls[f"{HEAD}/eval"] = time.perf_counter() - t_eval
+    for s in PAIR:
+        per[label(s, HEAD)] = served[s]
+    order = [label(s, a) for s in PAIR for a in ARMS]
     names = list(MODES)
     result: dict = {"experiment": run_.tag, "eval_metric": "reward", "modes": names}
     result["methods"] = {
-        s: {
-            "eval": claims_lib.eval_entry({m: per[s][m]["reward"] for m in evaluation.MODES}),
+        lab: {
+            "eval": claims_lib.eval_entry({m: per[lab][m]["reward"] for m in evaluation.MODES}),
             "per_mode": {
-                m: {k: {**claims_lib.ci(v), "values": v} for k, v in per[s][m].items()}
+                m: {k: {**claims_lib.ci(v), "values": v} for k, v in per[lab][m].items()}
                 for m in names
+                if m in per[lab]
             },
         }
-        for s in PAIR
+        for lab in order
     }
     result["claims"] = claims(per)
-    heads.mode_figure(per, names, run_.seeds, run_.folder / f"{name}.png", PAIR)
+    figure(per, run_.seeds, run_.folder / f"{name}.png")
     config = {
         "size": run_.size,
-        "slam": cfg,
-        "twin_learner": cfg.twin_learner(),
-        "policies": f"the association experiment's {HEAD!r} batch (its cache under OUT/.cache)",
-        "rule": "max_weight_schedule: greedy matching by (age + 1e-3) * rate, serving UAVs only",
-        "evaluation": {**claims_lib.eval_config(run_.size, cfg), "modes": names},
-        "worlds": "seed s runs in world_seed = s for every scheme",
+        "arms": {a: arm_config(base, a).scenario for a in ARMS},
+        "slam": base,
+        "twin_learner": base.twin_learner(),
+        "policies": "per_gu and served: the association experiment's batches (its cache)",
+        "rule": "actions.max_weight_schedule: greedy matching by (age + 1e-3) * rate",
+        "evaluation": {**claims_lib.eval_config(run_.size, base), "modes": names},
+        "worlds": "seed s runs in world_seed = s for every scheme and arm",
     }
-    walls = {"train or load": t_eval - t_train, "eval": wall_eval}
     return claims_lib.finish(run_, result, config, walls)
 
 
-__all__ = ["MODES", "MaxWeightAct", "NAME", "max_weight_schedule", "observed", "run"]
+def figure(per: dict, seeds: int, path: pathlib.Path) -> pathlib.Path:
+    """Held-out reward and data queued at the GUs: per scheme, the per-GU head, the schedule +
+    age head (sampled, greedy, max-weight with the rest greedy) and the max-weight learner."""
+    bars = [
+        ("per_gu", "sampled"), ("per_gu", "greedy"), (HEAD, "sampled"), (HEAD, "greedy"),
+        (HEAD, "max-weight, rest greedy"), ("max_weight", "sampled"), ("max_weight", "greedy"),
+    ]  # fmt: skip
+    names = [f"{ARM_TEXT[a]}: {m}" for a, m in bars]
+    table = {
+        s: {n: per[label(s, a)][m] for n, (a, m) in zip(names, bars, strict=True)} for s in PAIR
+    }
+    return heads.mode_figure(table, names, seeds, path, PAIR)
+
+
+__all__ = [
+    "ARMS",
+    "MODES",
+    "MaxWeightAct",
+    "NAME",
+    "arm_config",
+    "claims",
+    "label",
+    "observed",
+    "run",
+]
