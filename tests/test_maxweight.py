@@ -79,6 +79,8 @@ def test_the_env_schedules_by_max_weight_and_the_twin_steps_the_same_transition(
         ka, ke = jax.random.split(jax.random.PRNGKey(i + 1))
         action = space.sample(ka)
         exo = env.sample_exogenous(ke, state, params)
+        # outside the env (who jammed, the relay) an action decodes without associations
+        assert not np.any(np.asarray(actions.decode(action, params).x))
         age = state.since_served / params.max_steps_in_episode
         rate = secure_uav.measured_rates(state, params)
         serving = actions.serving_uavs(action["mode"], params)

@@ -134,7 +134,9 @@ def decode(action: dict, params: EnvParams) -> Decoded:
     - each UAV has at most one next hop (1); a next hop that is jamming is replaced by the BS,
       which is always a valid receiver [I-11];
     - a padded UAV (``params.uav_mask`` 0) neither moves, jams, collects nor forwards, and a
-      next hop that is padding is replaced by the BS, as a jamming one [I-18].
+      next hop that is padding is replaced by the BS, as a jamming one [I-18];
+    - an action with no association (``association="max_weight"`` outside the env) associates
+      nobody [I-26].
     """
     move = jnp.clip(action["move"], -1.0, 1.0)
     z_count = move.shape[0]
@@ -144,6 +146,10 @@ def decode(action: dict, params: EnvParams) -> Decoded:
     # associations (1), (3)
     if "schedule" in action:
         x = _scheduled(action["schedule"], serving, params.gu_mask.shape[0])
+    elif "assoc" not in action:
+        # association="max_weight" before the env schedules it (``SecureUAV.transition`` adds
+        # the schedule first): callers outside the env read jam, phi and step, not x [I-26]
+        x = jnp.zeros((params.gu_mask.shape[0], z_count))
     else:
         assoc = jnp.clip(action["assoc"], 0, z_count)
         x = (assoc[:, None] == jnp.arange(1, z_count + 1)[None, :]).astype(jnp.float32)
