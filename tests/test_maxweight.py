@@ -170,20 +170,26 @@ def test_the_experiment_evaluates_every_arm_on_the_protocols_episodes(
     faked = {}
 
     def train_and_evaluate(arm_cfg, n, size, cache, schemes, metrics):
-        # the schemes experiment's function on untrained policies: its evaluation, its shape
+        # stands in for the schemes experiment's function (tested in test_schemes.py): per-seed
+        # numbers of its shape, which the study must carry through unchanged
         assert n == 2 and tuple(schemes) == maxweight.PAIR and size == "quick"
         arm = arm_cfg.scenario.get("association", "per_gu")
-        pol = _random_actors(arm_cfg, len(runs), 7)
-        ev = claims_lib.evaluate(
-            arm_cfg, arm_cfg.twin_learner(), arm_cfg.observation, pol, runs, size,
-            variants=variants, metrics=metrics,
-        )  # fmt: skip
-        faked[arm] = (cache, ev)
+        if arm == "max_weight":  # a policy without an association head: it builds and acts
+            pol = _random_actors(arm_cfg, 1, 7)
+            env, params = jaxdt.make("SecureUAV-v0", **arm_cfg.policy_scenario)
+            net, _, head = ppo.make_actor_critic(arm_cfg.twin_learner(), env, params)
+            obs, _ = env.reset(jax.random.PRNGKey(0), params)
+            one = jax.tree.map(lambda a: a[0], pol)
+            action = PolicyAct(net, head, True)(one, obs, jax.random.PRNGKey(1))
+            assert set(action) == {"move", "mode", "next_hop"}
+        rng = np.random.default_rng(len(faked))
         per = {
-            s: {m: {mode: ev[mode][m]["values"][2 * i : 2 * i + 2] for mode in evaluation.MODES}
-                for m in metrics}
-            for i, s in enumerate(schemes)
-        }  # fmt: skip
+            s: {
+                m: {mode: rng.normal(size=n).tolist() for mode in evaluation.MODES} for m in metrics
+            }
+            for s in schemes
+        }
+        faked[arm] = (cache, per)
         return {"eval": per, "wall_s": {"dt-slam": 1.0, "eval": 1.0}}
 
     monkeypatch.setattr(maxweight, "trained", lambda *a: (actor, runs, variants))
@@ -214,9 +220,7 @@ def test_the_experiment_evaluates_every_arm_on_the_protocols_episodes(
             assert all(np.isfinite(per[m]["reward"]["values"]))
         mw = data["methods"][maxweight.label(s, "max_weight")]
         got = mw["per_mode"]["greedy"]["reward"]["values"]
-        np.testing.assert_allclose(
-            got, faked["max_weight"][1]["greedy"]["reward"]["values"][2 * i : 2 * i + 2]
-        )
+        assert got == faked["max_weight"][1][s]["reward"]["greedy"]
         assert set(mw["per_mode"]) == set(evaluation.MODES)
     assert len(data["claims"]) == 6 * len(maxweight.PAIR) + 2
     c = data["claims"][0]
@@ -226,6 +230,11 @@ def test_the_experiment_evaluates_every_arm_on_the_protocols_episodes(
     )
     assert c["a"] == "mode_switching@served max-weight, rest greedy"
     assert c["diff_mean"] == pytest.approx(float(np.mean(diff)))
+    # the trained arms' claims pair the faked per-seed numbers of the right arms
+    c = data["claims"][3]
+    assert c["a"] == "mode_switching@max_weight greedy" and c["b"] == "mode_switching@per_gu greedy"
+    mw, pg = (faked[a][1]["mode_switching"]["reward"]["greedy"] for a in ("max_weight", "per_gu"))
+    assert c["diff_mean"] == pytest.approx(float(np.mean(np.subtract(mw, pg))))
     assert (folder / "max-weight.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = report.render_experiment("max-weight-quick", data)
     assert "| max-weight, rest greedy | " in text
