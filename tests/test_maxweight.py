@@ -189,8 +189,10 @@ def test_the_experiment_evaluates_every_arm_on_the_protocols_episodes(
             }
             for s in schemes
         }
-        faked[arm] = (cache, per)
-        return {"eval": per, "wall_s": {"dt-slam": 1.0, "eval": 1.0}}
+        # who jams: [S, Z] fractions of a deployment's slots, per scheme and mode
+        jam = {s: {mode: rng.uniform(size=(n, 2)) for mode in evaluation.MODES} for s in schemes}
+        faked[arm] = (cache, per, jam)
+        return {"eval": per, "jamming": jam, "wall_s": {"dt-slam": 1.0, "eval": 1.0}}
 
     monkeypatch.setattr(maxweight, "trained", lambda *a: (actor, runs, variants))
     monkeypatch.setattr(schemes, "train_and_evaluate", train_and_evaluate)
@@ -222,6 +224,14 @@ def test_the_experiment_evaluates_every_arm_on_the_protocols_episodes(
         got = mw["per_mode"]["greedy"]["reward"]["values"]
         assert got == faked["max_weight"][1][s]["reward"]["greedy"]
         assert set(mw["per_mode"]) == set(evaluation.MODES)
+        # the trained arms carry their deployments' per-UAV jamming (the served one has none here)
+        for arm in ("per_gu", "max_weight"):
+            jam = data["methods"][maxweight.label(s, arm)]["jamming_per_uav"]
+            for mode in evaluation.MODES:
+                want = faked[arm][2][s][mode]
+                np.testing.assert_allclose(jam[mode]["values"], want)
+                np.testing.assert_allclose(jam[mode]["per_uav"], want.mean(0))
+        assert "jamming_per_uav" not in data["methods"][maxweight.label(s, maxweight.HEAD)]
     assert len(data["claims"]) == 6 * len(maxweight.PAIR) + 2
     c = data["claims"][0]
     sv = data["methods"][maxweight.label("mode_switching", maxweight.HEAD)]["per_mode"]

@@ -241,6 +241,7 @@ def run(
     own_cache = pathlib.Path(out) / ".cache" / claims_lib.tag(name, "default", run_.size)
     base = schemes.base_config(size=run_.size)
     per: dict = {}
+    jamming: dict = {}  # who jams, per UAV (the two trained arms' deployments; schemes.py)
     walls: dict = {}
     for arm in ("per_gu", "max_weight"):
         cache = run_.cache if arm in association.HEADS else own_cache
@@ -251,6 +252,7 @@ def run(
             per[label(s, arm)] = {
                 mode: {k: res["eval"][s][k][mode] for k in METRICS} for mode in evaluation.MODES
             }
+            jamming[label(s, arm)] = schemes.jamming_summary(res["jamming"][s])
         walls.update({f"{arm}/{k}": v for k, v in res["wall_s"].items()})
     t_train = time.perf_counter()
     actor, seed_list, variants = trained(base, run_.seeds, run_.cache)
@@ -271,6 +273,7 @@ def run(
                 for m in names
                 if m in per[lab]
             },
+            **({"jamming_per_uav": jamming[lab]} if lab in jamming else {}),
         }
         for lab in order
     }
