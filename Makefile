@@ -53,7 +53,7 @@ bench: install-bench
 
 # What docs/results holds, at the sizes and seed counts it was run at (16 seeds for the headline
 # claims, 8 for the secondary figures and studies), one experiment after another into $(OUT).
-# About 6.5 hours on a 2-core machine; each experiment resumes from its cache under
+# About 4 hours on a 2-core machine; each experiment resumes from its cache under
 # $(OUT)/.cache, so a stopped run is continued by running the target again. Then copy each
 # folder's summary JSON to docs/results/ and its figure to docs/figures/, and run `jaxdt report`.
 OUT ?= runs
