@@ -79,40 +79,64 @@ def trained(base, seeds: int, cache_dir):
     return res.policy["actor"], list(res.seeds), list(res.variants)
 
 
-def evaluate(base, actor, seeds, variants, size: str) -> dict:
-    """Every run [R] under every mode [M] of ``modes`` on its held-out episodes: R x M runs of
-    one program (run-major), each (run, mode) meeting the run's episodes.
+def evaluate_modes(
+    env,
+    params,
+    policy,
+    run_params,
+    mode_params,
+    seeds,
+    variants,
+    size,
+    schemes_,
+    join=None,
+    metrics=METRICS,
+) -> dict:
+    """Every run [R] under every mode [M] on its held-out episodes: R x M runs of one program
+    (run-major), each (run, mode) meeting the run's episodes. ``params``: the env params [R, ...];
+    ``run_params`` [R, ...]: each row repeated M times; ``mode_params``: a dict of [M, ...] per
+    mode, tiled R times; the policy's params are ``join(runs, modes)`` (default: the pair).
     -> {scheme: {mode: {metric: [S] per-seed means}}}, the seeds in batch order per scheme."""
     episodes, length = claims_lib.EVAL[size]
-    table = modes()
-    m_count, r_count = len(table), len(seeds)
-    env, params = claims_lib.real_params(base, base.observation, seeds, variants)
-    net, _, head = ppo.make_actor_critic(base.twin_learner(), env, env.default_params)
+    names = list(mode_params)
+    m_count, r_count = len(names), len(seeds)
 
     def repeat(tree):  # [R, ...] -> [R * M, ...], each run's row M times
         return jax.tree.map(lambda a: jnp.repeat(jnp.asarray(a), m_count, axis=0), tree)
 
-    greedy = {h: jnp.tile(jnp.asarray([h in g for g in table.values()]), r_count) for h in HEADS}
+    stacked = jax.tree.map(lambda *v: jnp.stack(v), *mode_params.values())  # [M, ...]
+    tiled = jax.tree.map(lambda a: jnp.tile(a, (r_count,) + (1,) * (a.ndim - 1)), stacked)
+    join = join or (lambda runs, modes: (runs, modes))
     keys = jnp.stack([evaluation.heldout_key(int(s)) for s in seeds])
     ev = evaluation.evaluate_batch(
         env,
         repeat(params),
-        {"policy": HeadwiseAct(net, head)},
-        (repeat(actor), greedy),
+        {"policy": policy},
+        join(repeat(run_params), tiled),
         repeat(keys),
         episodes=episodes,
         episode_length=length,
         params_axis=0,
-        metrics=METRICS,
+        metrics=metrics,
     )
     values = {
-        k: np.asarray(ev["policy"][k]["values"], float).reshape(r_count, m_count) for k in METRICS
+        k: np.asarray(ev["policy"][k]["values"], float).reshape(r_count, m_count) for k in metrics
     }
     out: dict = {}
-    for s in schemes.SCHEMES:
+    for s in schemes_:
         idx = [i for i, v in enumerate(variants) if v["jam_scheme"] == s]
-        out[s] = {m: {k: values[k][idx, j].tolist() for k in METRICS} for j, m in enumerate(table)}
+        out[s] = {m: {k: values[k][idx, j].tolist() for k in metrics} for j, m in enumerate(names)}
     return out
+
+
+def evaluate(base, actor, seeds, variants, size: str) -> dict:
+    """Every run [R] under every mode of ``modes`` (``evaluate_modes``).
+    -> {scheme: {mode: {metric: [S] per-seed means}}}, the seeds in batch order per scheme."""
+    env, params = claims_lib.real_params(base, base.observation, seeds, variants)
+    net, _, head = ppo.make_actor_critic(base.twin_learner(), env, env.default_params)
+    greedy = {m: {h: jnp.asarray(h in g) for h in HEADS} for m, g in modes().items()}
+    act = HeadwiseAct(net, head)
+    return evaluate_modes(env, params, act, actor, greedy, seeds, variants, size, schemes.SCHEMES)
 
 
 def head_claims(per: dict) -> list[dict]:

@@ -46,7 +46,6 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxdt import evaluation
 from jaxdt.envs import actions
@@ -136,41 +135,22 @@ def evaluate(cfg, actor, seeds, variants, size: str) -> dict:
     """Every run [R] under every mode of ``MODES`` on its held-out episodes (run-major, R x M
     runs of one program). cfg: the head's SlamConfig.
     -> {scheme: {mode: {metric: [S] per-seed means}}}, seeds in batch order per scheme."""
-    episodes, length = claims_lib.EVAL[size]
-    m_count, r_count = len(MODES), len(seeds)
     scen = cfg.scenario_config()
     env, params = claims_lib.real_params(cfg, cfg.observation, seeds, variants)
     want = env.observation_space(env.default_params).shape[-1]
     if obs_size(scen.num_gus, scen.num_uavs) != want:
         raise ValueError(f"max-weight reads the served observation's layout; got size {want}")
     net, _, head = ppo.make_actor_critic(cfg.twin_learner(), env, env.default_params)
+    runs = (actor, Scheme(params.jam_scheme, params.fixed_jammer), params.uav_mask)
+    choices = {m: (jnp.asarray(r), jnp.asarray(g)) for m, (r, g) in MODES.items()}
 
-    def repeat(tree):  # [R, ...] -> [R * M, ...], each run's row M times
-        return jax.tree.map(lambda a: jnp.repeat(jnp.asarray(a), m_count, axis=0), tree)
+    def join(run, mode):  # -> MaxWeightAct's (actor, rule, greedy, scheme, uav_mask)
+        return (run[0], mode[0], mode[1], run[1], run[2])
 
-    rule = jnp.tile(jnp.asarray([r for r, _ in MODES.values()]), r_count)
-    greedy = jnp.tile(jnp.asarray([g for _, g in MODES.values()]), r_count)
-    scheme = Scheme(params.jam_scheme, params.fixed_jammer)
-    keys = jnp.stack([evaluation.heldout_key(int(s)) for s in seeds])
-    ev = evaluation.evaluate_batch(
-        env,
-        repeat(params),
-        {"policy": MaxWeightAct(net, head, scen.num_gus, scen.num_uavs)},
-        (repeat(actor), rule, greedy, repeat(scheme), repeat(params.uav_mask)),
-        repeat(keys),
-        episodes=episodes,
-        episode_length=length,
-        params_axis=0,
-        metrics=METRICS,
+    act = MaxWeightAct(net, head, scen.num_gus, scen.num_uavs)
+    return heads.evaluate_modes(
+        env, params, act, runs, choices, seeds, variants, size, PAIR, join, METRICS
     )
-    values = {
-        k: np.asarray(ev["policy"][k]["values"], float).reshape(r_count, m_count) for k in METRICS
-    }
-    out: dict = {}
-    for s in PAIR:
-        idx = [i for i, v in enumerate(variants) if v["jam_scheme"] == s]
-        out[s] = {m: {k: values[k][idx, j].tolist() for k in METRICS} for j, m in enumerate(MODES)}
-    return out
 
 
 def label(scheme: str, arm: str) -> str:
