@@ -72,3 +72,36 @@ def pytest_collection_modifyitems(session, config, items):
     rank = {name: i for i, name in enumerate(_LONG_FIRST)}
     # a stable sort: the order within a file is kept
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+# Where the suite's compile time goes: `JAXDT_TEST_COMPILE_LOG=DIR make test` writes one JSON
+# line per traced, lowered or compiled program (its test, phase, function and seconds; a compile
+# that the persistent cache answered is a short one) to DIR/<pid>.jsonl, for
+# benchmarks/suite_profile.py to sum. In-process programs only: subprocesses are not logged.
+_COMPILE_LOG = os.environ.get("JAXDT_TEST_COMPILE_LOG")
+_CURRENT = {"test": "<collection>"}
+
+
+def pytest_runtest_logstart(nodeid, location):
+    _CURRENT["test"] = nodeid
+
+
+if _COMPILE_LOG:
+    import json
+
+    import jax
+
+    os.makedirs(_COMPILE_LOG, exist_ok=True)
+    _LOG_FILE = open(os.path.join(_COMPILE_LOG, f"{os.getpid()}.jsonl"), "a", buffering=1)  # noqa: SIM115
+    _PHASES = {
+        "/jax/core/compile/jaxpr_trace_duration": "trace",
+        "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+        "/jax/core/compile/backend_compile_duration": "compile",
+    }
+
+    def _log_duration(event, duration, **kwargs):
+        if event in _PHASES:
+            row = {"test": _CURRENT["test"], "phase": _PHASES[event], "s": duration}
+            _LOG_FILE.write(json.dumps({**row, "fun": kwargs.get("fun_name", "")}) + "\n")
+
+    jax.monitoring.register_event_duration_secs_listener(_log_duration)

@@ -156,7 +156,10 @@ def _forkserver():
     a child starts in milliseconds: a trial costs saves and a kill costs a resume, not an
     interpreter start. The first test to start it sets its preload; both ask for the same."""
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["jaxdt.slam", "jaxdt.cli", "jaxdt.runs", "pytest"])
+    # orbax too: the checkpoint code imports it on first use, in every child otherwise
+    ctx.set_forkserver_preload(
+        ["jaxdt.slam", "jaxdt.cli", "jaxdt.runs", "orbax.checkpoint", "pytest"]
+    )
     return ctx
 
 

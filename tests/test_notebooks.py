@@ -3,6 +3,7 @@ Jupyter shows their plots), and the quickstart displays the deployment animation
 
 from __future__ import annotations
 
+import ast
 import os
 import pathlib
 
@@ -19,6 +20,26 @@ def test_notebook_forces_no_backend(name):
     nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
     sources = [c.source for c in nb.cells if c.cell_type == "code"]
     assert not [s for s in sources if "matplotlib.use(" in s or "%matplotlib agg" in s.lower()]
+
+
+def _tiny(name: str) -> dict:
+    """The ``tiny = dict(...)`` a notebook runs under JAXDT_TINY, as a literal."""
+    nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
+    for cell in nb.cells:
+        for node in ast.walk(ast.parse(cell.source)) if cell.cell_type == "code" else ():
+            if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "tiny":
+                call = node.value
+                return {kw.arg: ast.literal_eval(kw.value) for kw in call.keywords}
+    raise AssertionError(f"{name}: no tiny = dict(...)")
+
+
+def test_tiny_notebooks_run_the_slam_tests_configuration():
+    """The notebooks' CI runs are test_slam's batch (4 runs, 3 rounds) and single run, so their
+    kernels compile nothing of DT-SLAM that the suite has not compiled already."""
+    from test_slam import TINY
+
+    assert _tiny("quickstart") == {**TINY, "rounds": 3}
+    assert _tiny("twin_explorer") == TINY
 
 
 # reproduce runs in tests/test_convergence.py on that module's saved run (it would otherwise

@@ -16,6 +16,9 @@ from jaxdt.rl import ppo
 from jaxdt.slam import algorithm
 from jaxdt.slam import fit as twin_fit
 
+# notebooks/quickstart.ipynb and twin_explorer.ipynb run exactly this under JAXDT_TINY (the
+# batch below and the single run), so their kernels read its programs from the suite's XLA
+# cache (tests/test_notebooks.py checks that they agree)
 TINY = dict(
     rounds=2,
     deploy_slots=20,
