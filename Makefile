@@ -63,7 +63,7 @@ REPRODUCE_DOCS := \
   "trajectories --size medium --seeds 16" "heads --size medium --seeds 16" \
   "stackelberg --size full --seeds 8" "stackelberg --size long --seeds 8" \
   "jamming-power --size medium --seeds 8" "schemes-budget --size medium --seeds 8" \
-  "kappa --size medium --seeds 8" "association --size medium --seeds 8" \
+  "kappa --size medium --seeds 16" "association --size medium --seeds 8" \
   "max-weight --size medium --seeds 8" \
   "entropy --size medium --seeds 8" "num-gus --size medium --seeds 8" \
   "twin --size medium --seeds 16"
