@@ -3,7 +3,7 @@ lowering and XLA compile time (in-process programs; subprocesses are not logged)
 
     .venv/bin/python benchmarks/suite_profile.py                  # the whole suite, as `make test`
     .venv/bin/python benchmarks/suite_profile.py tests/test_slam.py   # some files
-    .venv/bin/python benchmarks/suite_profile.py --logs DIR --durations LOG   # summarise a run
+    .venv/bin/python benchmarks/suite_profile.py --logs DIR --durations LOG --commit SHA
 
 It runs pytest with a fresh XLA cache and ``JAXDT_TEST_COMPILE_LOG`` set (tests/conftest.py
 then logs every traced, lowered and compiled program with its test) and ``--durations=0``, then
@@ -21,6 +21,7 @@ import os
 import pathlib
 import platform
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -28,6 +29,8 @@ import tempfile
 import time
 
 import matplotlib.figure
+
+from jaxdt import provenance
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -38,6 +41,14 @@ BIG_COMPILE_S = 1.0
 DURATION = re.compile(r"^\s*([0-9.]+)s (setup|call|teardown)\s+(tests/[^:\s]+)::")
 
 
+def make_test_options() -> list[str]:
+    """pytest's options in the Makefile's ``test`` recipe (workers, distribution, timeout), read
+    from it so that the profile runs the suite as ``make test`` does."""
+    recipe = ROOT.joinpath("Makefile").read_text().split("\ntest:", 1)[1].split("\n")[1]
+    words = shlex.split(recipe)
+    return words[words.index("pytest") + 1 : -1]  # the last word is the test folder
+
+
 def run_suite(files: list[str], logs: pathlib.Path, xla_cache: pathlib.Path) -> tuple[str, float]:
     env = {
         **os.environ,
@@ -45,9 +56,8 @@ def run_suite(files: list[str], logs: pathlib.Path, xla_cache: pathlib.Path) -> 
         "JAXDT_TEST_COMPILE_LOG": str(logs),
         "JAX_COMPILATION_CACHE_DIR": str(xla_cache),
     }
-    cmd = [sys.executable, "-m", "pytest", "-q", "--timeout=600", "-n", "auto", "--dist",
-           "loadfile", "--no-loadscope-reorder", "--durations=0", "-p", "no:cacheprovider",
-           *(files or ["tests"])]  # fmt: skip
+    cmd = [sys.executable, "-m", "pytest", *make_test_options(), "--durations=0",
+           "-p", "no:cacheprovider", *(files or ["tests"])]  # fmt: skip
     start = time.monotonic()
     out = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     wall = time.monotonic() - start
@@ -121,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("files", nargs="*", help="test files (default: the whole suite)")
     ap.add_argument("--logs", help="summarise this JSONL folder of an earlier run instead")
     ap.add_argument("--durations", help="with --logs: that run's pytest output (--durations=0)")
+    ap.add_argument("--commit", help="with --logs: the commit that run tested (not this checkout)")
     args = ap.parse_args(argv)
     if args.logs:
         logs, durations = pathlib.Path(args.logs), pathlib.Path(args.durations).read_text()
@@ -135,9 +146,8 @@ def main(argv: list[str] | None = None) -> int:
         files_run=args.files or ["tests"],
         pytest_wall_s=None if wall is None else round(wall, 1),
         machine={"cpus": os.cpu_count(), "platform": platform.platform()},
-        commit=subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip(),
+        # an earlier run's logs describe its commit, which the caller names
+        **({"commit": args.commit or "unknown"} if args.logs else provenance.provenance()),
     )
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "suite_profile.json").write_text(json.dumps(summary, indent=1) + "\n")
