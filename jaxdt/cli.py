@@ -8,7 +8,7 @@
     jaxdt sweep --grid FIELD=V1,V2,... [--grid ...] [--seeds N] [--set key=value ...] [--no-cache]
     jaxdt reproduce NAME|all [--quick | --size S] [--seeds N] [--out runs]
                    [--preset paper]
-    jaxdt report [--check]                             # results tables from docs/results/*.json
+    jaxdt report [--check] [--restate REF]             # results tables from docs/results/*.json
     jaxdt bench NAME [--quick]
 
 ``--set`` keys are SlamConfig fields (``rounds=4``, ``method=dt-ppo``, ``kappa=1.0``), scenario
@@ -443,6 +443,22 @@ def cmd_reproduce(args) -> int:
 def cmd_report(args) -> int:
     from jaxdt.experiments import report
 
+    if args.restate:
+        from jaxdt.experiments import restate
+
+        if args.check:
+            raise UsageError("--restate REF writes docs/RESULTS.md: not with --check")
+        try:
+            old = restate.results_at(args.restate)
+        except Exception as e:  # noqa: BLE001 (git's own message says what is wrong)
+            raise UsageError(f"--restate {args.restate}: no docs/results at that git ref") from e
+        text = report.RESULTS_MD.read_text()
+        new, notes = restate.restate(text, old, restate.current())
+        report.RESULTS_MD.write_text(new)
+        changed = sum(a != b for a, b in zip(text.splitlines(), new.splitlines(), strict=False))
+        print(f"restated {report.RESULTS_MD} ({changed} lines changed); left as they were:")
+        for n in notes:
+            print(f"  {n}")
     try:
         return report.main(check_only=args.check, root=report.ROOT)
     except ValueError as e:  # a document without its markers
@@ -579,6 +595,7 @@ _BENCH_EPILOG = "\n".join(
 _REPORT_EPILOG = """examples:
   jaxdt report            # after copying a run's summary JSON to docs/results/
   jaxdt report --check    # what CI runs: exit 1 when a committed table disagrees with its JSON
+  jaxdt report --restate HEAD   # after a rerun: the discussion's "m ± h" follow their JSON too
 """
 
 _EVALUATE_EPILOG = """examples:
@@ -737,6 +754,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--check",
         action="store_true",
         help="write nothing; list every table that disagrees with its JSON (exit 1 if any)",
+    )
+    p.add_argument(
+        "--restate",
+        metavar="REF",
+        help="first carry each 'm ± h' of docs/RESULTS.md's discussion from docs/results at git "
+        "REF to the same place of the current files; list those it cannot",
     )
     p.set_defaults(fn=cmd_report)
     b = sub.add_parser("bench", help="run a benchmark script", epilog=_BENCH_EPILOG)

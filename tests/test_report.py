@@ -248,3 +248,68 @@ def test_make_reproduce_docs_reruns_every_result_file_at_its_size_and_seeds():
     for path in sorted(report.RESULTS_DIR.glob("*.json")):
         data = json.loads(path.read_text())
         assert (data["experiment"], data["seeds"]) in entries, path.name
+
+
+# --- the discussion's numbers follow their JSON (jaxdt report --restate) ---------------------
+
+
+def test_restate_carries_each_quoted_pair_to_the_same_place_of_the_new_files():
+    from jaxdt.experiments import restate
+
+    old = {"x": _result(), "y": {"rows": [{"mean": [1.0, -2.345], "ci95": [0.1, 0.25]}]}}
+    other = {"mean": 5.0, "ci95": 0.2}  # dt-ppo's numbers at one place only
+    old["x"]["methods"]["dt-rppo"]["eval"] = {"greedy": other, "sampled": other, "gap": other}
+    new = json.loads(json.dumps(old))
+    new["x"]["methods"]["dt-ppo"]["eval"]["greedy"] = {"mean": -4.5, "ci95": 0.0625}
+    claim = new["x"]["claims"][0]
+    claim["diff_mean"], claim["diff_ci95"] = -0.25, 0.5
+    new["y"]["rows"][0]["mean"][1], new["y"]["rows"][0]["ci95"][1] = 3.0, 1.0
+    d, h = old["x"]["claims"][0]["diff_mean"], old["x"]["claims"][0]["diff_ci95"]
+    table = f"{report.BEGIN}\n| 4.25 ± 0.125 |\n{report.END}"  # generated: never touched
+    text = (
+        f"{table}\nGreedy 4.25 ± 0.12 (MS); the gain +{d:.2f} ± {h:.2f}, and "
+        f"+{d:.3f} ± {h:.3f}; a row −2.35 ± 0.25; seen nowhere 9.99 ± 0.01; sampled 4.0 ± 0.5.\n"
+    )
+    assert d > 0
+    out, notes = restate.restate(text, old, new)
+    assert out.startswith(table)
+    assert "Greedy −4.50 ± 0.06 (MS)" in out  # the text's digits, the new sign
+    assert "the gain −0.25 ± 0.50" in out
+    assert "and −0.250 ± 0.500" in out  # the same value, quoted at other digits
+    assert "a row 3.00 ± 1.00" in out  # an element of a list of means and of its CIs
+    assert "sampled 4.0 ± 0.5" in out  # its place is unchanged in the new file
+    assert notes == ["line 4: 9.99 ± 0.01: in no old result file"]
+    assert restate.restate(text, old, old) == (text, notes)  # same files: same text
+    assert restate.unmatched(out, new) == ["line 4: 9.99 ± 0.01"]
+
+
+def test_restate_leaves_a_pair_whose_places_now_differ_and_says_so():
+    from jaxdt.experiments import restate
+
+    old = {"a": {"mean": 1.0, "ci95": 0.5}, "b": {"k": {"mean": 1.0, "ci95": 0.5}}}
+    new = {"a": {"mean": 2.0, "ci95": 0.5}, "b": {}}
+    out, notes = restate.restate("level 1.0 ± 0.5 here\n", old, new)
+    assert out == "level 2.0 ± 0.5 here\n"  # b's place is gone: a's is the only one left
+    new["b"] = {"k": {"mean": 3.0, "ci95": 0.5}}
+    out, notes = restate.restate("level 1.0 ± 0.5 here\n", old, new)
+    assert out == "level 1.0 ± 0.5 here\n"
+    assert notes == ["line 1: 1.0 ± 0.5: 2 different new values (a:mean, b:k/mean)"]
+
+
+def test_cli_restate_reads_git_and_says_a_bad_ref_in_one_line(capsys):
+    from jaxdt import cli
+
+    assert cli.main(["report", "--restate", "no-such-ref-xyz"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no-such-ref-xyz" in err, err
+
+
+def test_restate_writes_a_plus_on_a_difference_that_turned_positive():
+    from jaxdt.experiments import restate
+
+    old = {
+        "c": {"claims": [{"diff_mean": -0.5, "diff_ci95": 0.25}], "m": {"mean": -1.0, "ci95": 1}}
+    }
+    new = {"c": {"claims": [{"diff_mean": 0.5, "diff_ci95": 0.25}], "m": {"mean": 1.0, "ci95": 1}}}
+    out, _ = restate.restate("d −0.50 ± 0.25, level −1.0 ± 1.0\n", old, new)
+    assert out == "d +0.50 ± 0.25, level 1.0 ± 1.0\n"

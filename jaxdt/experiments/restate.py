@@ -1,0 +1,192 @@
+"""Carry docs/RESULTS.md's discussion from one set of result files to another.
+
+The generated tables are rewritten by ``report.write``; the discussion around them quotes
+numbers too ("+0.36 ± 0.63"), by hand. When an experiment is run again, every such number must
+follow its JSON, so this module does it mechanically and lists what it could not:
+
+- every ``m ± h`` of the discussion (outside the generated block) is looked up among the
+  ``(mean, ci95)`` and ``(diff_mean, diff_ci95)`` pairs of the *old* result files, at the digits
+  the text shows;
+- a pair found at one place of one file (or at several places whose *new* values read the same)
+  is replaced by the new file's values at that place, with the text's digits and sign style;
+- a pair found nowhere (a derived or historical number), or at places whose new values differ,
+  is listed with its line, for a person to read again.
+
+``unmatched`` lists the discussion's pairs that no current result file holds: after a rerun and
+a restate, what it lists is what was left to edit by hand (or a number that is not a result of
+the committed files, which the text must then say).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from collections.abc import Iterator
+from typing import NamedTuple
+
+from jaxdt.experiments import report
+
+# "+0.36 ± 0.63", "−1.98 ± 0.66", "3.98 ± 0.76": a sign (ASCII or the typographic minus), digits
+PAIR = re.compile(r"(?<![\w.])([+\u2212-]?)(\d+(?:\.\d+)?) ± (\d+(?:\.\d+)?)")
+_PAIR_KEYS = (("mean", "ci95"), ("diff_mean", "diff_ci95"))
+
+
+class Quoted(NamedTuple):
+    start: int
+    end: int
+    line: int
+    text: str
+    mean: float
+    ci: float
+    mean_digits: int
+    ci_digits: int
+    signed: bool  # the text writes a sign on positive numbers too (a difference)
+
+
+def pairs(obj, path: tuple = ()) -> Iterator[tuple[tuple, float, float]]:
+    """Every (path, mean, ci95) of a result file's JSON, lists element by element."""
+    if isinstance(obj, dict):
+        for mk, hk in _PAIR_KEYS:
+            m, h = obj.get(mk), obj.get(hk)
+            if isinstance(m, int | float) and isinstance(h, int | float):
+                yield (*path, mk), float(m), float(h)
+            elif isinstance(m, list) and isinstance(h, list):
+                for i, (a, b) in enumerate(zip(m, h, strict=False)):
+                    if isinstance(a, int | float) and isinstance(b, int | float):
+                        yield (*path, mk, i), float(a), float(b)
+        for k, v in obj.items():
+            yield from pairs(v, (*path, k))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from pairs(v, (*path, i))
+
+
+def _digits(s: str) -> int:
+    return len(s.split(".")[1]) if "." in s else 0
+
+
+def quoted(text: str) -> list[Quoted]:
+    """The discussion's ``m ± h`` pairs: the text outside the generated block."""
+    span = report._span(text)
+    out = []
+    for m in PAIR.finditer(text):
+        if span and span[0] <= m.start() < span[1]:
+            continue
+        sign = -1.0 if m[1] in ("-", "\u2212") else 1.0
+        out.append(
+            Quoted(
+                m.start(),
+                m.end(),
+                text.count("\n", 0, m.start()) + 1,
+                m[0],
+                sign * float(m[2]),
+                float(m[3]),
+                _digits(m[2]),
+                _digits(m[3]),
+                m[1] == "+",
+            )
+        )
+    return out
+
+
+def _shows(q: Quoted, mean: float, ci: float) -> bool:
+    """Does the text's pair read (mean, ci) at its digits? (Half a last digit either side: the
+    text may round a value that sits on a rounding edge either way.)"""
+    tol_m, tol_h = 0.5001 * 10.0**-q.mean_digits, 0.5001 * 10.0**-q.ci_digits
+    return abs(mean - q.mean) <= tol_m and abs(ci - q.ci) <= tol_h
+
+
+def _format(q: Quoted, mean: float, ci: float, difference: bool = False) -> str:
+    # as Python's format writes it: a negative that rounds to zero keeps its minus ("−0.00")
+    m = f"{abs(mean):.{q.mean_digits}f}"
+    sign = "\u2212" if mean < 0 else ("+" if q.signed or difference else "")
+    return f"{sign}{m} ± {ci:.{q.ci_digits}f}"
+
+
+def _lookup(data, path: tuple):
+    for k in path:
+        try:
+            data = data[k]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return data
+
+
+def _new_pair(data, path: tuple) -> tuple[float | None, float | None]:
+    """The (mean, ci95) at ``path`` (as ``pairs`` gives it) of ``data``, if it is there."""
+    if isinstance(path[-1], int):  # an element of a list of means, and of its list of CIs
+        key, i = path[-2], path[-1]
+        m = _lookup(data, (*path[:-2], key, i))
+        h = _lookup(data, (*path[:-2], dict(_PAIR_KEYS)[key], i))
+    else:
+        m = _lookup(data, path)
+        h = _lookup(data, (*path[:-1], dict(_PAIR_KEYS)[path[-1]]))
+    if isinstance(m, int | float) and isinstance(h, int | float):
+        return float(m), float(h)
+    return None, None
+
+
+def restate(text: str, old: dict[str, dict], new: dict[str, dict]) -> tuple[str, list[str]]:
+    """``text`` with each discussion pair found in ``old`` (file stem -> JSON) replaced by the
+    same place of ``new``; and one line per pair left as it was (why, and where)."""
+    index = [(name, path, m, h) for name, data in old.items() for path, m, h in pairs(data)]
+    pieces, last, notes = [], 0, []
+    for q in quoted(text):
+        found = [(n, p) for n, p, m, h in index if _shows(q, m, h)]
+        if not found:
+            notes.append(f"line {q.line}: {q.text}: in no old result file")
+            continue
+        moved = {}
+        for name, path in found:
+            m, h = _new_pair(new.get(name), path)
+            if m is not None:
+                difference = "diff_mean" in path[-2:]  # a paired difference: "+" when positive
+                moved[_format(q, m, h, difference)] = (name, path)
+        if len(moved) != 1:
+            where = ", ".join(f"{n}:{'/'.join(map(str, p))}" for n, p in found[:4])
+            why = "not in the new files" if not moved else f"{len(moved)} different new values"
+            notes.append(f"line {q.line}: {q.text}: {why} ({where})")
+            continue
+        (new_text,) = moved
+        pieces += [text[last : q.start], new_text]
+        last = q.end
+    return "".join(pieces) + text[last:], notes
+
+
+def unmatched(text: str, results: dict[str, dict]) -> list[str]:
+    """The discussion's pairs that no file of ``results`` holds, one line each."""
+    index = [(m, h) for data in results.values() for _, m, h in pairs(data)]
+    return [
+        f"line {q.line}: {q.text}"
+        for q in quoted(text)
+        if not any(_shows(q, m, h) for m, h in index)
+    ]
+
+
+def results_at(ref: str, root=report.ROOT) -> dict[str, dict]:
+    """docs/results/*.json as they were at git ``ref`` (stem -> JSON)."""
+    rel = report.RESULTS_DIR.relative_to(report.ROOT).as_posix()
+    names = subprocess.run(
+        ["git", "ls-tree", "--name-only", f"{ref}:{rel}"],
+        cwd=root,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    out = {}
+    for n in names:
+        if n.endswith(".json"):
+            blob = subprocess.run(
+                ["git", "show", f"{ref}:{rel}/{n}"],
+                cwd=root,
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout
+            out[n.removesuffix(".json")] = json.loads(blob)
+    return out
+
+
+def current(results_dir=report.RESULTS_DIR) -> dict[str, dict]:
+    return {p.stem: json.loads(p.read_text()) for p in sorted(results_dir.glob("*.json"))}
