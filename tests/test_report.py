@@ -260,7 +260,7 @@ def test_restate_carries_each_quoted_pair_to_the_same_place_of_the_new_files():
     other = {"mean": 5.0, "ci95": 0.2}  # dt-ppo's numbers at one place only
     old["x"]["methods"]["dt-rppo"]["eval"] = {"greedy": other, "sampled": other, "gap": other}
     new = json.loads(json.dumps(old))
-    new["x"]["methods"]["dt-ppo"]["eval"]["greedy"] = {"mean": -4.5, "ci95": 0.0625}
+    new["x"]["methods"]["dt-ppo"]["eval"]["greedy"] = {"mean": 4.5, "ci95": 0.0625}
     claim = new["x"]["claims"][0]
     claim["diff_mean"], claim["diff_ci95"] = -0.25, 0.5
     new["y"]["rows"][0]["mean"][1], new["y"]["rows"][0]["ci95"][1] = 3.0, 1.0
@@ -273,13 +273,18 @@ def test_restate_carries_each_quoted_pair_to_the_same_place_of_the_new_files():
     assert d > 0
     out, notes = restate.restate(text, old, new)
     assert out.startswith(table)
-    assert "Greedy −4.50 ± 0.06 (MS)" in out  # the text's digits, the new sign
-    assert "the gain −0.25 ± 0.50" in out
+    assert "Greedy 4.50 ± 0.06 (MS)" in out  # the text's digits
+    assert "the gain −0.25 ± 0.50" in out  # the new sign, said below
     assert "and −0.250 ± 0.500" in out  # the same value, quoted at other digits
-    assert "a row 3.00 ± 1.00" in out  # an element of a list of means and of its CIs
+    assert "a row +3.00 ± 1.00" in out  # an element of a list of means and of its CIs
     assert "sampled 4.0 ± 0.5" in out  # its place is unchanged in the new file
-    assert notes == ["line 4: 9.99 ± 0.01: in no old result file"]
-    assert restate.restate(text, old, old) == (text, notes)  # same files: same text
+    assert notes == [
+        f"line 4: +{d:.2f} ± {h:.2f} -> −0.25 ± 0.50: its sign changed, read the sentence",
+        f"line 4: +{d:.3f} ± {h:.3f} -> −0.250 ± 0.500: its sign changed, read the sentence",
+        "line 4: −2.35 ± 0.25 -> +3.00 ± 1.00: its sign changed, read the sentence",
+        "line 4: 9.99 ± 0.01: in no old result file",
+    ]
+    assert restate.restate(text, old, old) == (text, notes[-1:])  # same files: same text
     assert restate.unmatched(out, new) == ["line 4: 9.99 ± 0.01"]
 
 
@@ -304,12 +309,21 @@ def test_cli_restate_reads_git_and_says_a_bad_ref_in_one_line(capsys):
     assert len(err.splitlines()) == 1 and "no-such-ref-xyz" in err, err
 
 
-def test_restate_writes_a_plus_on_a_difference_that_turned_positive():
+def test_restate_leaves_a_sign_written_in_words_to_a_person():
     from jaxdt.experiments import restate
 
     old = {
-        "c": {"claims": [{"diff_mean": -0.5, "diff_ci95": 0.25}], "m": {"mean": -1.0, "ci95": 1}}
+        "c": {"claims": [{"diff_mean": -0.5, "diff_ci95": 0.25}], "m": {"mean": 0.75, "ci95": 1}}
     }
-    new = {"c": {"claims": [{"diff_mean": 0.5, "diff_ci95": 0.25}], "m": {"mean": 1.0, "ci95": 1}}}
-    out, _ = restate.restate("d −0.50 ± 0.25, level −1.0 ± 1.0\n", old, new)
-    assert out == "d +0.50 ± 0.25, level 1.0 ± 1.0\n"
+    new = {"c": {"claims": [{"diff_mean": 0.5, "diff_ci95": 0.25}], "m": {"mean": -1.0, "ci95": 1}}}
+    text = "d −0.50 ± 0.25; below it by 0.50 ± 0.25; above it by 0.75 ± 1.00\n"
+    out, notes = restate.restate(text, old, new)
+    assert out == "d +0.50 ± 0.25; below it by 0.50 ± 0.25; above it by 0.75 ± 1.00\n"
+    assert notes == [
+        "line 1: −0.50 ± 0.25 -> +0.50 ± 0.25: its sign changed, read the sentence",
+        "line 1: 0.50 ± 0.25: its sign changed, now 0.50 ± 0.25 (c:claims/0/diff_mean)",
+        "line 1: 0.75 ± 1.00: its sign changed, now −1.00 ± 1.00 (c:m/mean)",
+    ]
+    same = {"c": {"claims": [{"diff_mean": -0.25, "diff_ci95": 0.125}], "m": old["c"]["m"]}}
+    out, _ = restate.restate(text, old, same)  # a size keeps its words: "below it by 0.25"
+    assert out == "d −0.25 ± 0.12; below it by 0.25 ± 0.12; above it by 0.75 ± 1.00\n"

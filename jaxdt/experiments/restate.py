@@ -10,7 +10,9 @@ follow its JSON, so this module does it mechanically and lists what it could not
 - a pair found at one place of one file (or at several places whose *new* values read the same)
   is replaced by the new file's values at that place, with the text's digits and sign style;
 - a pair found nowhere (a derived or historical number), or at places whose new values differ,
-  is listed with its line, for a person to read again.
+  is listed with its line, for a person to read again; so is a value whose sign changed (the
+  sentence around it may say "above"), and an unsigned size of a negative difference ("below it
+  by 0.26 ± 0.32") that is now positive is left as it was.
 
 ``unmatched`` lists the discussion's pairs that no current result file holds: after a rerun and
 a restate, what it lists is what was left to edit by hand (or a number that is not a result of
@@ -42,6 +44,7 @@ class Quoted(NamedTuple):
     mean_digits: int
     ci_digits: int
     signed: bool  # the text writes a sign on positive numbers too (a difference)
+    unsigned: bool  # no sign at all: a level, or a difference's size ("below it by 0.26 ± 0.32")
 
 
 def pairs(obj, path: tuple = ()) -> Iterator[tuple[tuple, float, float]]:
@@ -85,22 +88,31 @@ def quoted(text: str) -> list[Quoted]:
                 _digits(m[2]),
                 _digits(m[3]),
                 m[1] == "+",
+                m[1] == "",
             )
         )
     return out
 
 
-def _shows(q: Quoted, mean: float, ci: float) -> bool:
-    """Does the text's pair read (mean, ci) at its digits? (Half a last digit either side: the
-    text may round a value that sits on a rounding edge either way.)"""
+def _shows(q: Quoted, mean: float, ci: float) -> str | None:
+    """Does the text's pair read (mean, ci) at its digits? "value" if so; "size" if the text
+    writes a negative value's size without its sign (the sentence says "below"); else None.
+    (Half a last digit either side: the text may round a value on a rounding edge either way.)"""
     tol_m, tol_h = 0.5001 * 10.0**-q.mean_digits, 0.5001 * 10.0**-q.ci_digits
-    return abs(mean - q.mean) <= tol_m and abs(ci - q.ci) <= tol_h
+    if abs(ci - q.ci) > tol_h:
+        return None
+    if abs(mean - q.mean) <= tol_m:
+        return "value"
+    if q.unsigned and mean < 0 and abs(-mean - q.mean) <= tol_m:
+        return "size"
+    return None
 
 
-def _format(q: Quoted, mean: float, ci: float, difference: bool = False) -> str:
-    # as Python's format writes it: a negative that rounds to zero keeps its minus ("−0.00")
+def _format(q: Quoted, mean: float, ci: float, size: bool = False) -> str:
+    """The text's style: a sign on positives only where the text wrote one on its number
+    ("+0.31" or "−0.10"); a negative that rounds to zero keeps its minus, as Python writes it."""
     m = f"{abs(mean):.{q.mean_digits}f}"
-    sign = "\u2212" if mean < 0 else ("+" if q.signed or difference else "")
+    sign = "" if size else "\u2212" if mean < 0 else ("" if q.unsigned else "+")
     return f"{sign}{m} ± {ci:.{q.ci_digits}f}"
 
 
@@ -133,22 +145,31 @@ def restate(text: str, old: dict[str, dict], new: dict[str, dict]) -> tuple[str,
     index = [(name, path, m, h) for name, data in old.items() for path, m, h in pairs(data)]
     pieces, last, notes = [], 0, []
     for q in quoted(text):
-        found = [(n, p) for n, p, m, h in index if _shows(q, m, h)]
+        found = [(n, p, m, how) for n, p, m, h in index if (how := _shows(q, m, h))]
         if not found:
             notes.append(f"line {q.line}: {q.text}: in no old result file")
             continue
-        moved = {}
-        for name, path in found:
+        moved, flipped = {}, False
+        for name, path, was, how in found:
             m, h = _new_pair(new.get(name), path)
             if m is not None:
-                difference = "diff_mean" in path[-2:]  # a paired difference: "+" when positive
-                moved[_format(q, m, h, difference)] = (name, path)
+                moved[_format(q, m, h, size=how == "size")] = (name, path)
+                flipped |= (m < 0) != (was < 0)
+        where = ", ".join(f"{n}:{'/'.join(map(str, p))}" for n, p, _, _ in found[:4])
         if len(moved) != 1:
-            where = ", ".join(f"{n}:{'/'.join(map(str, p))}" for n, p in found[:4])
             why = "not in the new files" if not moved else f"{len(moved)} different new values"
             notes.append(f"line {q.line}: {q.text}: {why} ({where})")
             continue
         (new_text,) = moved
+        if flipped and q.unsigned:
+            # "below it by 0.26", "above it by 0.72": the sign is in the words, which only a
+            # person can rewrite
+            notes.append(f"line {q.line}: {q.text}: its sign changed, now {new_text} ({where})")
+            continue
+        if flipped:
+            notes.append(
+                f"line {q.line}: {q.text} -> {new_text}: its sign changed, read the sentence"
+            )
         pieces += [text[last : q.start], new_text]
         last = q.end
     return "".join(pieces) + text[last:], notes
@@ -160,7 +181,7 @@ def unmatched(text: str, results: dict[str, dict]) -> list[str]:
     return [
         f"line {q.line}: {q.text}"
         for q in quoted(text)
-        if not any(_shows(q, m, h) for m, h in index)
+        if not any(_shows(q, m, h) == "value" for m, h in index)
     ]
 
 
