@@ -67,7 +67,8 @@ def test_render_is_deterministic_with_fixed_decimals(docs):
     assert [name for name, _ in loaded] == ["convergence", "schemes"]
     table = report.render_readme(loaded)
     assert table == report.render_readme(report.load(results))
-    lines = table.splitlines()
+    commits, blank, *lines = table.splitlines()
+    assert commits.startswith("2 result files from 2 commits") and blank == ""
     assert len(lines) == 2 + 4  # header, rule, two claims per file
     assert lines[0].startswith("| run | claim |") and lines[2].startswith("| convergence |")
     assert lines[4].startswith("| schemes |")
@@ -94,7 +95,7 @@ def test_a_claims_greedy_and_sampled_decisions_share_one_readme_row():
         }
         for a, m in ((up, "greedy"), (down, "sampled"))
     ] + [{**stats.paired(up, b, claim="alone", metric="m", a_name="A", b_name="B"), "paper": "p"}]
-    table = report.render_readme([("run", {**_result(), "claims": claims})]).splitlines()
+    table = report.render_readme([("run", {**_result(), "claims": claims})]).splitlines()[2:]
     assert len(table) == 2 + 2  # the two modes of "A above B" in one row, then "alone"
     row = table[2]
     assert row.startswith("| run | A above B | A > B | A − B: greedy: +0.315 ± ")
@@ -327,3 +328,16 @@ def test_restate_leaves_a_sign_written_in_words_to_a_person():
     same = {"c": {"claims": [{"diff_mean": -0.25, "diff_ci95": 0.125}], "m": old["c"]["m"]}}
     out, _ = restate.restate(text, old, same)  # a size keeps its words: "below it by 0.25"
     assert out == "d −0.25 ± 0.12; below it by 0.25 ± 0.12; above it by 0.75 ± 1.00\n"
+
+
+def test_the_commits_line_says_when_every_file_comes_from_one_commit():
+    same = [("a", _result("abcdef0123")), ("b", _result("abcdef0123"))]
+    assert report.render_commits(same) == "All 2 result files from commit `abcdef0`."
+    mixed = [*same, ("c", _result("9999999999"))]
+    assert report.render_commits(mixed) == (
+        "3 result files from 2 commits: `abcdef0` (a, b); `9999999` (c)."
+    )
+    assert report.render_results(same).startswith("All 2 result files from commit `abcdef0`.\n\n")
+    assert report.render_readme(mixed).startswith("3 result files from 2 commits")
+    dirty = [*same, ("d", {**_result("abcdef0123"), "dirty": True})]
+    assert "`abcdef0-dirty` (d)" in report.render_commits(dirty)  # a dirty tree is not the commit

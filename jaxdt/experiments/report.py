@@ -152,6 +152,22 @@ def _by_claim(claims: list[dict]) -> list[tuple[str, list[tuple[str | None, dict
     return list(groups.items())
 
 
+def render_commits(results: list[tuple[str, dict]]) -> str:
+    """One line: which commit each result file came from, the commit of most files first (a
+    reproduction from one commit reads "all N result files from commit `X`")."""
+    by: dict[str, list[str]] = {}
+    for name, data in results:
+        by.setdefault(short_commit(data), []).append(name)
+    if len(by) == 1:
+        ((commit, names),) = by.items()
+        return f"All {len(names)} result files from commit `{commit}`."
+    parts = [
+        f"`{c}` ({', '.join(names)})"
+        for c, names in sorted(by.items(), key=lambda kv: (-len(kv[1]), kv[0]))
+    ]
+    return f"{len(results)} result files from {len(by)} commits: " + "; ".join(parts) + "."
+
+
 def render_readme(results: list[tuple[str, dict]]) -> str:
     """The README table: one row per claim of every result file, in file then claim order, its
     greedy and sampled decisions side by side in one row (the same a, b and paper statement);
@@ -180,7 +196,7 @@ def render_readme(results: list[tuple[str, dict]]) -> str:
                 ]
             )
     header = ["run", "claim", "paper", "ours: paired difference ± 95% CI", "n", "verdict", "commit"]
-    return "\n".join(_table(header, rows))
+    return "\n".join([render_commits(results), "", *_table(header, rows)])
 
 
 def render_experiment(name: str, data: dict) -> str:
@@ -333,8 +349,10 @@ def _game_lines(data: dict, d: int) -> list[str]:
 
 
 def render_results(results: list[tuple[str, dict]]) -> str:
-    """The docs/RESULTS.md block: every experiment's section, in file order."""
-    return "\n\n".join(render_experiment(name, data) for name, data in results)
+    """The docs/RESULTS.md block: which commits, then every experiment's section, in file
+    order."""
+    sections = [render_commits(results), *(render_experiment(n, d) for n, d in results)]
+    return "\n\n".join(sections)
 
 
 # --- documents ----------------------------------------------------------------------------------
