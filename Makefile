@@ -14,7 +14,7 @@ LOCK_EXTRAS := test,bench,profile
 LOCK_VENV ?= /tmp/jaxdt-lock-venv
 PIP = $(BIN)/python -m pip install -q -c $(LOCK)
 
-.PHONY: venv install install-test install-bench install-sb3 run test bench reproduce-docs lock clean
+.PHONY: venv install install-test install-bench install-sb3 run test bench reproduce-docs reproduce-docs-at lock clean
 
 $(BIN)/python:
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)' || { \
@@ -57,19 +57,37 @@ bench: install-bench
 # $(OUT)/.cache, so a stopped run is continued by running the target again. Then copy each
 # folder's summary JSON to docs/results/ and its figure to docs/figures/, and run `jaxdt report`.
 OUT ?= runs
+# The README's claims first (the paper's figures), then the studies of docs/RESULTS.md only.
 REPRODUCE_DOCS := \
   "convergence --size medium --seeds 16" "convergence --size medium --preset paper --seeds 16" \
   "schemes --size medium --seeds 16" "uav-throughput --size medium --seeds 16" \
   "trajectories --size medium --seeds 16" "heads --size medium --seeds 16" \
   "stackelberg --size full --seeds 8" "stackelberg --size long --seeds 8" \
-  "jamming-power --size medium --seeds 8" "schemes-budget --size medium --seeds 8" \
-  "kappa --size medium --seeds 16" "association --size medium --seeds 8" \
-  "max-weight --size medium --seeds 8" \
-  "entropy --size medium --seeds 8" "num-gus --size medium --seeds 8" \
-  "twin --size medium --seeds 16"
+  "jamming-power --size medium --seeds 8" "num-gus --size medium --seeds 8" \
+  "twin --size medium --seeds 16" \
+  "schemes-budget --size medium --seeds 8" "entropy --size medium --seeds 8" \
+  "association --size medium --seeds 8" "max-weight --size medium --seeds 8" \
+  "kappa --size medium --seeds 16"
 reproduce-docs: install
 	@for spec in $(REPRODUCE_DOCS); do \
 	  echo "jaxdt reproduce $$spec --out $(OUT)"; $(BIN)/jaxdt reproduce $$spec --out $(OUT) || exit 1; \
+	done
+
+# The same list from one commit, so that every result file records it: `make reproduce-docs-at
+# COMMIT=sha OUT=runs-sha` runs each experiment in a detached worktree of that commit (under
+# .worktrees/, with this checkout's venv: `python -m jaxdt` from the worktree imports its code)
+# and marks it finished under $(OUT)/.done, so a run stopped at any point (a session's end) is
+# continued by the same command: finished experiments are skipped, the one in flight resumes
+# from its cache.
+reproduce-docs-at: install
+	@test -n "$(COMMIT)" || { echo "make reproduce-docs-at needs COMMIT=sha"; exit 2; }
+	@wt=$(abspath .worktrees)/$(COMMIT); out=$(abspath $(OUT)); py=$(abspath $(BIN))/python; \
+	[ -d $$wt ] || git worktree add --detach $$wt $(COMMIT) || exit 1; \
+	for spec in $(REPRODUCE_DOCS); do \
+	  tag=$$(echo "$$spec" | tr ' ' '_'); [ -f $$out/.done/$$tag ] && continue; \
+	  echo "jaxdt reproduce $$spec --out $$out (at $(COMMIT))"; \
+	  (cd $$wt && $$py -m jaxdt reproduce $$spec --out $$out) || exit 1; \
+	  mkdir -p $$out/.done && touch $$out/.done/$$tag; \
 	done
 
 # A fresh venv, the package with every locked extra, then `pip freeze`: exact pins, no index URLs.
