@@ -14,6 +14,9 @@ follow its JSON, so this module does it mechanically and lists what it could not
   sentence around it may say "above"), and an unsigned size of a negative difference ("below it
   by 0.26 ± 0.32") that is now positive is left as it was.
 
+A quote of the earlier run itself ("2.30 ± 0.34 then, 2.44 ± 0.42 now") is carried too, as any
+other: restate first, then write what changed, and read the diff.
+
 ``unmatched`` lists the discussion's pairs that no current result file holds: after a rerun and
 a restate, what it lists is what was left to edit by hand (or a number that is not a result of
 the committed files, which the text must then say).
