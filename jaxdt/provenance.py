@@ -28,15 +28,20 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 # the modules whose code decides a run's numbers, relative to the package (jaxdt/); a cached result
-# is reused only while they are unchanged. The experiments' own code (deployment, seeds, sweeps)
-# counts too; only plots.py, which draws cached numbers and never computes them, is left out so
-# that restyling a figure keeps the cache.
+# is reused only while they are unchanged. The experiments' own code (deployment, seeds, sweeps,
+# the held-out evaluation, the statistics of the claims) counts too; only plots.py, which draws
+# cached numbers and never computes them, is left out so that restyling a figure keeps the cache.
+# tests/test_imports.py checks that everything these modules import is either here or in
+# DECIDES_NO_NUMBER.
 # a table: one row per line reads better than one item per line
 MODEL_CODE = (
-    "config.py", "physics.py", "rng.py", "rollout.py", "slam", "sweep.py", "parallel.py", "envs", "rl", "twin",
-    "experiments",
+    "__init__.py", "config.py", "physics.py", "rng.py", "spaces.py", "registry.py", "rollout.py", "slam",
+    "sweep.py", "parallel.py", "evaluation.py", "stats.py", "envs", "rl", "twin", "experiments",
 )  # fmt: skip
 NOT_MODEL_CODE = ("experiments/plots.py",)
+# imported by the model code, but computing none of its numbers: figures, these stamps, run
+# folders and JSON, the configs' error messages
+DECIDES_NO_NUMBER = ("experiments/plots.py", "provenance.py", "runs.py", "validation.py")
 
 
 @functools.cache  # once per process: call it at import, when the code it describes was just read

@@ -142,3 +142,52 @@ def test_importing_the_package_starts_no_jax_backend():
     env = {"PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu", "MPLBACKEND": "Agg"}
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def _model_code(name: str) -> bool:
+    """Is module ``name`` part of provenance.MODEL_CODE (the code a cached result is keyed on)?"""
+    from jaxdt import provenance
+
+    rel = name.removeprefix("jaxdt").lstrip(".").replace(".", "/") or "__init__"
+    path = next(
+        (f"{rel}{s}" for s in (".py", "/__init__.py") if (PKG / f"{rel}{s}").is_file()), rel
+    )
+    if path in provenance.NOT_MODEL_CODE:
+        return False
+    return any(
+        path == part or path.startswith(part.removesuffix(".py") + "/")
+        for part in provenance.MODEL_CODE
+    )
+
+
+def _outside_the_model(g: dict[str, set[str]]) -> set[str]:
+    """The jaxdt modules that the model code imports (at any depth) and that are not model code."""
+    seen, stack = set(), [m for m in g if _model_code(m)]
+    while stack:
+        for dep in g.get(stack.pop(), ()):
+            dep = dep if dep in g else max((m for m in g if dep.startswith(m + ".")), key=len)
+            if dep not in seen:
+                seen.add(dep)
+                stack.append(dep)
+    return {m for m in seen if not _model_code(m)}
+
+
+def test_what_the_model_code_imports_is_model_code_or_decides_no_number():
+    """A cached result is keyed on provenance.MODEL_CODE's files (experiments.common.cached, the
+    sweep's chunks): a module the experiments import that computes numbers and is missing there
+    would let a cache serve numbers of code that has changed."""
+    from jaxdt import provenance
+
+    allowed = {
+        "jaxdt." + p.removesuffix(".py").replace("/", ".") for p in provenance.DECIDES_NO_NUMBER
+    }
+    assert _outside_the_model(graph()) <= allowed
+
+
+def test_the_model_code_check_sees_a_module_left_out(monkeypatch):
+    from jaxdt import provenance
+
+    assert "jaxdt.evaluation" not in _outside_the_model(graph())
+    dropped = tuple(p for p in provenance.MODEL_CODE if p != "evaluation.py")
+    monkeypatch.setattr(provenance, "MODEL_CODE", dropped)
+    assert "jaxdt.evaluation" in _outside_the_model(graph())
