@@ -82,7 +82,7 @@ reproduce-docs: install
 reproduce-docs-at: install
 	@test -n "$(COMMIT)" || { echo "make reproduce-docs-at needs COMMIT=sha"; exit 2; }
 	@wt=$(abspath .worktrees)/$(COMMIT); out=$(abspath $(OUT)); py=$(abspath $(BIN))/python; \
-	[ -d $$wt ] || git worktree add --detach $$wt $(COMMIT) || exit 1; \
+	git worktree prune; [ -d $$wt ] || git worktree add --detach $$wt $(COMMIT) || exit 1; \
 	for spec in $(REPRODUCE_DOCS); do \
 	  tag=$$(echo "$$spec" | tr ' ' '_'); [ -f $$out/.done/$$tag ] && continue; \
 	  echo "jaxdt reproduce $$spec --out $$out (at $(COMMIT))"; \
