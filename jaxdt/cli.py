@@ -449,13 +449,9 @@ def cmd_report(args) -> int:
         if args.check:
             raise UsageError("--restate REF writes docs/RESULTS.md: not with --check")
         try:
-            old = restate.results_at(args.restate)
-        except Exception as e:  # noqa: BLE001 (git's own message says what is wrong)
-            raise UsageError(f"--restate {args.restate}: no docs/results at that git ref") from e
-        text = report.RESULTS_MD.read_text()
-        new, notes = restate.restate(text, old, restate.current())
-        report.RESULTS_MD.write_text(new)
-        changed = sum(a != b for a, b in zip(text.splitlines(), new.splitlines(), strict=False))
+            changed, notes = restate.write(args.restate)
+        except ValueError as e:
+            raise UsageError(str(e)) from e
         print(f"restated {report.RESULTS_MD} ({changed} lines changed); left as they were:")
         for n in notes:
             print(f"  {n}")

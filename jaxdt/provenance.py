@@ -44,16 +44,24 @@ NOT_MODEL_CODE = ("experiments/plots.py",)
 DECIDES_NO_NUMBER = ("experiments/plots.py", "provenance.py", "runs.py", "validation.py")
 
 
+def model_files() -> list[str]:
+    """The files of MODEL_CODE less NOT_MODEL_CODE, relative to the package, in hashing order."""
+    pkg = pathlib.Path(__file__).resolve().parent
+    out = []
+    for part in MODEL_CODE:
+        for f in sorted((pkg / part).rglob("*.py")) if (pkg / part).is_dir() else [pkg / part]:
+            if f.relative_to(pkg).as_posix() not in NOT_MODEL_CODE:
+                out.append(f.relative_to(pkg).as_posix())
+    return out
+
+
 @functools.cache  # once per process: call it at import, when the code it describes was just read
 def model_fingerprint() -> str:
     """sha256 of the source files that decide a run's numbers (the model, twin and learners)."""
     pkg = pathlib.Path(__file__).resolve().parent
     h = hashlib.sha256()
-    for part in MODEL_CODE:
-        for f in sorted((pkg / part).rglob("*.py")) if (pkg / part).is_dir() else [pkg / part]:
-            if f.relative_to(pkg).as_posix() in NOT_MODEL_CODE:
-                continue
-            h.update(f.relative_to(pkg).as_posix().encode() + b"\0" + f.read_bytes())
+    for rel in model_files():
+        h.update(rel.encode() + b"\0" + (pkg / rel).read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -145,19 +145,12 @@ def test_importing_the_package_starts_no_jax_backend():
 
 
 def _model_code(name: str) -> bool:
-    """Is module ``name`` part of provenance.MODEL_CODE (the code a cached result is keyed on)?"""
+    """Is module ``name`` one of provenance.model_files() (the code a cached result is keyed on)?"""
     from jaxdt import provenance
 
-    rel = name.removeprefix("jaxdt").lstrip(".").replace(".", "/") or "__init__"
-    path = next(
-        (f"{rel}{s}" for s in (".py", "/__init__.py") if (PKG / f"{rel}{s}").is_file()), rel
-    )
-    if path in provenance.NOT_MODEL_CODE:
-        return False
-    return any(
-        path == part or path.startswith(part.removesuffix(".py") + "/")
-        for part in provenance.MODEL_CODE
-    )
+    rel = name.removeprefix("jaxdt").lstrip(".").replace(".", "/")
+    files = provenance.model_files()
+    return f"{rel}.py" in files or f"{rel}/__init__.py".lstrip("/") in files
 
 
 def _outside_the_model(g: dict[str, set[str]]) -> set[str]:

@@ -119,33 +119,11 @@ def _format(q: Quoted, mean: float, ci: float, size: bool = False) -> str:
     return f"{sign}{m} ± {ci:.{q.ci_digits}f}"
 
 
-def _lookup(data, path: tuple):
-    for k in path:
-        try:
-            data = data[k]
-        except (KeyError, IndexError, TypeError):
-            return None
-    return data
-
-
-def _new_pair(data, path: tuple) -> tuple[float | None, float | None]:
-    """The (mean, ci95) at ``path`` (as ``pairs`` gives it) of ``data``, if it is there."""
-    if isinstance(path[-1], int):  # an element of a list of means, and of its list of CIs
-        key, i = path[-2], path[-1]
-        m = _lookup(data, (*path[:-2], key, i))
-        h = _lookup(data, (*path[:-2], dict(_PAIR_KEYS)[key], i))
-    else:
-        m = _lookup(data, path)
-        h = _lookup(data, (*path[:-1], dict(_PAIR_KEYS)[path[-1]]))
-    if isinstance(m, int | float) and isinstance(h, int | float):
-        return float(m), float(h)
-    return None, None
-
-
 def restate(text: str, old: dict[str, dict], new: dict[str, dict]) -> tuple[str, list[str]]:
     """``text`` with each discussion pair found in ``old`` (file stem -> JSON) replaced by the
     same place of ``new``; and one line per pair left as it was (why, and where)."""
     index = [(name, path, m, h) for name, data in old.items() for path, m, h in pairs(data)]
+    now = {(name, path): (m, h) for name, data in new.items() for path, m, h in pairs(data)}
     pieces, last, notes = [], 0, []
     for q in quoted(text):
         found = [(n, p, m, how) for n, p, m, h in index if (how := _shows(q, m, h))]
@@ -154,8 +132,8 @@ def restate(text: str, old: dict[str, dict], new: dict[str, dict]) -> tuple[str,
             continue
         moved, flipped = {}, False
         for name, path, was, how in found:
-            m, h = _new_pair(new.get(name), path)
-            if m is not None:
+            if (name, path) in now:
+                m, h = now[name, path]
                 moved[_format(q, m, h, size=how == "size")] = (name, path)
                 flipped |= (m < 0) != (was < 0)
         where = ", ".join(f"{n}:{'/'.join(map(str, p))}" for n, p, _, _ in found[:4])
@@ -214,3 +192,16 @@ def results_at(ref: str, root=report.ROOT) -> dict[str, dict]:
 
 def current(results_dir=report.RESULTS_DIR) -> dict[str, dict]:
     return {p.stem: json.loads(p.read_text()) for p in sorted(results_dir.glob("*.json"))}
+
+
+def write(ref: str, results_md=report.RESULTS_MD) -> tuple[int, list[str]]:
+    """``restate`` docs/RESULTS.md in place from docs/results at git ``ref`` to the current
+    files. -> (lines changed, the notes). ``ValueError`` if ``ref`` holds no docs/results."""
+    try:
+        old = results_at(ref)
+    except subprocess.CalledProcessError as e:
+        raise ValueError(f"--restate {ref}: no docs/results at that git ref") from e
+    text = results_md.read_text()
+    new, notes = restate(text, old, current())
+    results_md.write_text(new)
+    return sum(a != b for a, b in zip(text.splitlines(), new.splitlines(), strict=False)), notes
