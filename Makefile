@@ -64,9 +64,11 @@ REPRODUCE_DOCS := \
   "trajectories --size medium --seeds 16" "heads --size medium --seeds 16" \
   "stackelberg --size full --seeds 8" "stackelberg --size long --seeds 8" \
   "jamming-power --size medium --seeds 8" "num-gus --size medium --seeds 8" \
-  "twin --size medium --seeds 16" \
+  "twin --size medium --seeds 16" "convergence --size full --seeds 16" \
   "schemes-budget --size medium --seeds 8" "entropy --size medium --seeds 8" \
   "association --size medium --seeds 8" "max-weight --size medium --seeds 8" \
+  "convergence --size medium --association max_weight --seeds 16" \
+  "schemes --size medium --association max_weight --seeds 16" \
   "kappa --size medium --seeds 16"
 reproduce-docs: install
 	@for spec in $(REPRODUCE_DOCS); do \

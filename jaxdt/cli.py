@@ -414,6 +414,11 @@ def cmd_reproduce(args) -> int:
             f"--preset {args.preset} works for {list(experiments.PRESETS)} only "
             "(the other experiments run the default learner)"
         )
+    if args.association != "per_gu" and any(n not in experiments.ASSOCIATION for n in names):
+        raise UsageError(
+            f"--association {args.association} works for {list(experiments.ASSOCIATION)} only "
+            "(the other experiments run the paper's per-GU head)"
+        )
     if args.size is not None:
         bad = [n for n in names if args.size not in experiments.SIZES.get(n, ())]
         if bad and args.name == "all":  # all: the experiments that have the size take it
@@ -435,6 +440,7 @@ def cmd_reproduce(args) -> int:
             seeds=args.seeds,
             preset=args.preset,
             size=args.size,
+            association=args.association,
         )
         print(f"[{n}] wrote {folder}", flush=True)
     return 0
@@ -573,6 +579,7 @@ def _reproduce_epilog() -> str:
             "  jaxdt reproduce convergence --quick",
             "  jaxdt reproduce all --seeds 5 --out runs",
             "  jaxdt reproduce schemes --size medium --seeds 16   # as docs/results was run",
+            "  jaxdt reproduce convergence --size medium --association max_weight",
         ]
     )
 
@@ -739,6 +746,14 @@ def build_parser() -> argparse.ArgumentParser:
         default="default",
         help="learner settings of the DT methods and Ideal PPO: default or paper (Table I's); "
         "convergence only, written to OUT/convergence-paper[-quick]",
+    )
+    r.add_argument(
+        "--association",
+        choices=("per_gu", "schedule", "max_weight"),
+        default="per_gu",
+        help="ScenarioConfig.association of every method or scheme: per_gu (the paper's, "
+        "default), schedule or max_weight (a rule schedules, docs/MODEL.md [I-26]); convergence "
+        "and the scheme figures only, written to OUT/NAME-max-weight[-SIZE]",
     )
     r.set_defaults(fn=cmd_reproduce)
     p = sub.add_parser(

@@ -303,6 +303,40 @@ def test_sweep_validates_before_creating_a_folder(out_dir, extra, needle):
     assert_one_line_exit_2(argv, out_dir, needle)
 
 
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["reproduce", "kappa", "--association", "max_weight"], "convergence"),
+        (["reproduce", "all", "--association", "max_weight"], "per-GU head"),
+        (["reproduce", "heads", "--size", "medium", "--association", "schedule"], "per-GU"),
+        (["reproduce", "convergence", "--association", "maxweight"], "max_weight"),
+    ],
+)
+def test_reproduce_association_is_checked_before_any_run(out_dir, argv, needle):
+    assert_one_line_exit_2([*argv, "--out", str(out_dir)], out_dir, "--association", needle)
+
+
+def test_reproduce_association_names_and_folders():
+    """The CLI's copy of the associations is jaxdt.config's (it avoids importing jax at start);
+    a run under another association has its own folder and cache name, and the default's config
+    is left as it was (so its cache keys and the committed results are unchanged)."""
+    from jaxdt.experiments import claims, convergence
+
+    assert experiments.ASSOCIATIONS_OF == config.ASSOCIATIONS
+    assert claims.tag("convergence", "default", "medium") == "convergence-medium"
+    assert (
+        claims.tag("convergence", "default", "medium", "max_weight")
+        == "convergence-max-weight-medium"
+    )
+    assert claims.tag("schemes", "default", "full", "schedule") == "schemes-schedule"
+    base = convergence.base_config(size="medium")
+    assert claims.with_association(base, "per_gu") is base
+    mw = claims.with_association(base, "max_weight")
+    assert mw.scenario_config().association == "max_weight" and base.scenario == {}
+    with pytest.raises(ValueError, match="per-GU head only"):
+        experiments.run("twin", association="max_weight")
+
+
 def test_argparse_errors_are_one_line_too(out_dir):
     assert_one_line_exit_2(["train", "--out", str(out_dir), "--bogus"], out_dir, "--bogus")
     assert_one_line_exit_2(["evaluate", "r", "--slots", "x"], out_dir, "--slots")

@@ -230,22 +230,37 @@ def _reproduce_docs_specs() -> list[str]:
     return re.findall(r'"([^"]+)"', block)
 
 
+def test_a_run_under_another_association_is_a_study_not_a_readme_row():
+    """``jaxdt reproduce convergence --association max_weight`` makes the paper's claims about
+    another system (a rule schedules): its rows go to docs/RESULTS.md, not to the README's table
+    of the paper's claims; the default run's rows stay."""
+    paper = {**_result(), "experiment": "convergence-medium", "config": {"association": "per_gu"}}
+    rule = {**paper, "experiment": "convergence-max-weight-medium"}
+    rule["config"] = {"association": "max_weight"}
+    results = [("convergence-medium", paper), ("convergence-max-weight-medium", rule)]
+    rows = report.render_readme(results).splitlines()[4:]
+    assert rows and all(r.startswith("| convergence-medium |") for r in rows), rows
+    assert not report.is_study("convergence", {**paper, "config": {}})  # older files: no key
+    assert report.is_study("x", {"experiment": "kappa-medium"})
+    assert "convergence-max-weight-medium" in report.render_results(results)
+
+
 def test_make_reproduce_docs_reruns_every_result_file_at_its_size_and_seeds():
     """Each committed result file is what one entry of ``make reproduce-docs`` writes: the same
     experiment, size, preset and seed count (so the target regenerates docs/results as it is)."""
     import shlex
 
     from jaxdt import experiments
+    from jaxdt.experiments import claims
 
     entries = set()
     for spec in _reproduce_docs_specs():
         words = shlex.split(spec)
         name, opts = words[0], dict(zip(words[1::2], words[2::2], strict=True))
         assert name in experiments.names(), name
-        preset = opts.get("--preset", "default")
-        tag = name if preset == "default" else f"{name}-{preset}"
-        size = opts["--size"]
-        entries.add((tag if size == "full" else f"{tag}-{size}", int(opts["--seeds"])))
+        preset, size = opts.get("--preset", "default"), opts["--size"]
+        tag = claims.tag(name, preset, size, opts.get("--association", "per_gu"))
+        entries.add((tag, int(opts["--seeds"])))
     for path in sorted(report.RESULTS_DIR.glob("*.json")):
         data = json.loads(path.read_text())
         assert (data["experiment"], data["seeds"]) in entries, path.name

@@ -9,6 +9,7 @@ paired standard deviation (never fewer than ``MIN_SEEDS``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import pathlib
 import time
@@ -35,9 +36,23 @@ def check_size(size: str) -> str:
     return size
 
 
-def tag(name: str, preset: str, size: str) -> str:
-    """A run's folder and cache name: NAME[-paper][-quick|-medium]."""
-    return name + ("-paper" if preset == "paper" else "") + ("" if size == "full" else f"-{size}")
+def tag(name: str, preset: str, size: str, association: str = "per_gu") -> str:
+    """A run's folder and cache name: NAME[-paper][-max-weight|-schedule][-quick|-medium]."""
+    setting = "" if association == "per_gu" else "-" + association.replace("_", "-")
+    return (
+        name
+        + ("-paper" if preset == "paper" else "")
+        + setting
+        + ("" if size == "full" else f"-{size}")
+    )
+
+
+def with_association(base: slam.SlamConfig, association: str) -> slam.SlamConfig:
+    """``base`` with ``ScenarioConfig.association`` set (the default, the paper's per-GU head,
+    leaves it as it is, so a default run's config and cache key do not change)."""
+    if association == "per_gu":
+        return base
+    return dataclasses.replace(base, scenario={**base.scenario, "association": association})
 
 
 @dataclass(frozen=True)

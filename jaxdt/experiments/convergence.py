@@ -250,14 +250,18 @@ def run(
     seeds: int | None = None,
     preset: str = "default",
     size: str | None = None,
+    association: str = "per_gu",
 ) -> pathlib.Path:
     """Train, evaluate and decide; -> the folder with convergence.json (summary and claims),
-    curves.json (per-seed training histories), convergence.csv and convergence.png."""
+    curves.json (per-seed training histories), convergence.csv and convergence.png.
+    ``association``: ``ScenarioConfig.association`` of every method, Ideal PPO's included (the
+    paper's per-GU head by default; ``"max_weight"`` asks what the claims become when a rule
+    schedules, docs/MODEL.md [I-26])."""
     t_start = time.perf_counter()
     size = size or ("quick" if quick else "full")
     seeds = seeds or (2 if size == "quick" else MIN_SEEDS)
-    base = base_config(size=size, preset=preset)
-    name_tag = tag(name, preset, size)
+    base = claims_lib.with_association(base_config(size=size, preset=preset), association)
+    name_tag = tag(name, preset, size, association)
     folder = runs.new_run_dir(out, name_tag)
     cache = pathlib.Path(out) / ".cache" / name_tag
     methods, histories, walls = train_methods(base, seeds, size, cache)
@@ -265,6 +269,7 @@ def run(
     config = {
         "size": size,
         "preset": preset,
+        "association": association,
         "slam": base,
         "twin_learner": base.twin_learner(),
         "ideal_learner": {b: ideal_config(base, b).ideal_learner() for b in slam.IDEAL_BUDGETS},

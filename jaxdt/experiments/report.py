@@ -44,6 +44,16 @@ DECIMALS = 3
 # bonus scale and EA model; which head a policy's sampling noise carries): their claims go to
 # docs/RESULTS.md only, so the README's verdict table keeps the paper's claims as they stand
 DIAGNOSTICS = ("schemes-budget", "kappa", "heads", "association", "entropy", "max-weight")
+
+
+def is_study(name: str, data: dict) -> bool:
+    """A run beyond the paper's own setting: a diagnostic experiment, or a run of a paper figure
+    under another association than the paper's per-GU head (``jaxdt reproduce --association``)."""
+    config = data.get("config")
+    association = config.get("association", "per_gu") if isinstance(config, dict) else "per_gu"
+    return str(data.get("experiment", name)).startswith(DIAGNOSTICS) or association != "per_gu"
+
+
 # heads: the metrics with a table by action mode
 MODE_METRICS = {
     "reward": "reward per slot",
@@ -175,7 +185,7 @@ def render_readme(results: list[tuple[str, dict]]) -> str:
     experiment (say, the default and the paper's learning settings) make the same claims."""
     rows = []
     for name, data in results:
-        if str(data.get("experiment", name)).startswith(DIAGNOSTICS):
+        if is_study(name, data):
             continue
         for text, group in _by_claim(data.get("claims", [])):
             first = group[0][1]

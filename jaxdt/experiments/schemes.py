@@ -217,15 +217,18 @@ def run(
     quick: bool = False,
     seeds: int | None = None,
     size: str | None = None,
+    association: str = "per_gu",
 ) -> pathlib.Path:
     """Train (or resume), evaluate and write NAME.json and NAME.png; ``schemes`` also decides the
-    claims. -> the folder."""
+    claims. ``association``: ``ScenarioConfig.association`` of every scheme (as in
+    ``convergence.run``). -> the folder."""
     t_start = time.perf_counter()
     size = claims_lib.check_size(size or ("quick" if quick else "full"))
     seeds = seeds or (2 if size == "quick" else claims_lib.MIN_SEEDS)
-    base = base_config(size=size)
-    folder = common.experiment_dir(out, claims_lib.tag(name, "default", size), False)
-    cache = pathlib.Path(out) / ".cache" / claims_lib.tag("schemes", "default", size)
+    base = claims_lib.with_association(base_config(size=size), association)
+    name_tag = claims_lib.tag(name, "default", size, association)
+    folder = common.experiment_dir(out, name_tag, False)
+    cache = pathlib.Path(out) / ".cache" / claims_lib.tag("schemes", "default", size, association)
     trained = train_and_evaluate(base, seeds, size, cache)
     ev, traces = trained["eval"], trained["traces"]
     wanted = SCHEMES if name != "uav-throughput" else ("mode_switching", "no_jamming")
@@ -233,6 +236,7 @@ def run(
     episodes, length = claims_lib.EVAL[size]
     config = {
         "size": size,
+        "association": association,
         "slam": base,
         "twin_learner": base.twin_learner(),
         "evaluation": {
@@ -244,7 +248,7 @@ def run(
         "figure": f"one deployment of {slots} slots per seed from heldout_key(seed), sampled",
         "worlds": "seed s runs in world_seed = s for every scheme",
     }
-    result: dict = {"experiment": claims_lib.tag(name, "default", size), "eval_metric": "reward"}
+    result: dict = {"experiment": name_tag, "eval_metric": "reward"}
     result["methods"] = {
         s: {
             "eval": claims_lib.eval_entry(ev[s]["reward"]),
