@@ -32,7 +32,10 @@ from typing import Any
 
 import numpy as np
 
+from jaxdt import experiments  # names and choices only: the package imports no JAX
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+
 PRESETS = ("default", "paper")  # slam.PRESETS, spelled here so that parsing imports no JAX
 BENCHMARKS = (
     "env_throughput",
@@ -399,8 +402,6 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from jaxdt import experiments
-
     names = experiments.names() if args.name == "all" else [args.name]
     for n in names:
         if n not in experiments.names():
@@ -567,8 +568,6 @@ def _sweep_epilog() -> str:
 
 
 def _reproduce_epilog() -> str:
-    from jaxdt import experiments
-
     return "\n".join(
         [
             "experiments:",
@@ -749,7 +748,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--association",
-        choices=("per_gu", "schedule", "max_weight"),
+        choices=experiments.ASSOCIATIONS_OF,
         default="per_gu",
         help="ScenarioConfig.association of every method or scheme: per_gu (the paper's, "
         "default), schedule or max_weight (a rule schedules, docs/MODEL.md [I-26]); convergence "

@@ -128,7 +128,7 @@ def arm_config(base, arm: str):
     """The size's DT-RPPO run of arm ``arm`` (``ARMS``)."""
     if arm in association.HEADS:
         return association.head_config(base, arm)
-    return dataclasses.replace(base, scenario={**base.scenario, "association": "max_weight"})
+    return claims_lib.with_association(base, "max_weight")
 
 
 def evaluate(cfg, actor, seeds, variants, size: str) -> dict:
