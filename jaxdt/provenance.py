@@ -2,8 +2,9 @@
 
 A committed number is only checkable against the code and libraries that produced it, so every
 result file records ``commit`` (git HEAD of the checkout jaxdt is imported from, with ``dirty``
-when tracked files differ from it), ``versions`` of the numerical stack, the Python version, and
-the run's ``config``, ``seeds`` and ``wall_s`` (``stamp``). Nothing here needs git: outside a
+when tracked files differ from it), ``versions`` of the numerical stack, the Python version, the
+``machine`` (its CPU: a trained run's numbers are reproducible on one kind only), and the run's
+``config``, ``seeds`` and ``wall_s`` (``stamp``). Nothing here needs git: outside a
 checkout (an installed wheel) or without a git binary, the commit is ``"unknown"``.
 
 ``model_fingerprint`` is the other half of a cached result's identity: a hash of the source files
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import os
 import pathlib
 import platform
 import subprocess
@@ -114,14 +116,58 @@ def versions() -> dict[str, str | None]:
     return {name: _version(name) for name in PACKAGES}
 
 
+# x86 vector extensions, widest first: XLA's CPU compiler targets the widest the host has
+_SIMD = ("amx_tile", "avx512f", "avx2", "avx", "sse4_2")
+
+
+def _cpuinfo(path: str = "/proc/cpuinfo") -> dict[str, str]:
+    """The first processor's ``key: value`` lines of ``path`` ({} where there is none)."""
+    try:
+        text = pathlib.Path(path).read_text()
+    except OSError:
+        return {}
+    out: dict[str, str] = {}
+    for line in text.split("\n\n")[0].splitlines():
+        key, _, value = line.partition(":")
+        out.setdefault(key.strip(), value.strip())
+    return out
+
+
+@functools.cache  # the machine does not change within a process
+def machine(cpuinfo: str = "/proc/cpuinfo") -> dict[str, Any]:
+    """``{"cpu", "simd", "cores", "platform", "xla_flags"}`` of this machine.
+
+    A trained run's per-seed numbers are reproducible on one kind of machine only: float
+    rounding differs between CPUs (their vector width in XLA's kernels, their BLAS/LAPACK
+    kernels) and training amplifies it (docs/RESULTS.md, "Reproducibility across machines"),
+    so a result file says which CPU produced it. ``simd``: the widest x86 vector extension of
+    the CPU (``_SIMD``), or the architecture (``platform.machine()``) on another kind of CPU.
+    """
+    info = _cpuinfo(cpuinfo)
+    flags = set(info.get("flags", "").split())
+    simd = next((f for f in _SIMD if f in flags), None)
+    name = info.get("model name") or platform.processor() or platform.machine()
+    if "cpu family" in info:  # a VM's model name can be generic; the family names the generation
+        name += f" ({info.get('vendor_id', '?')} family {info['cpu family']} model {info.get('model', '?')})"
+    return {
+        "cpu": name,
+        "simd": simd or platform.machine(),
+        "cores": os.cpu_count(),
+        "platform": platform.platform(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    }
+
+
 def provenance(root: pathlib.Path = ROOT) -> dict:
     """``{"commit", "dirty", "versions": {jax, jaxlib, flax, optax, tinygp, distrax, numpy, scipy},
-    "python", "jaxdt"}``: read fresh for the commit (a long run may outlive a commit)."""
+    "python", "jaxdt", "machine": machine()}``: read fresh for the commit (a long run may outlive a
+    commit)."""
     return {
         **git_state(root),
         "versions": dict(versions()),
         "python": platform.python_version(),
         "jaxdt": _version("jaxdt"),
+        "machine": dict(machine()),
     }
 
 

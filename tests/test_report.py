@@ -2,7 +2,9 @@
 the provenance every result file carries."""
 
 import json
+import os
 import pathlib
+import platform
 import subprocess
 
 import pytest
@@ -154,6 +156,35 @@ def test_provenance_of_this_checkout():
             ["git", "rev-parse", "HEAD"], cwd=provenance.ROOT, capture_output=True, text=True
         )
         assert info["commit"] == head.stdout.strip() and isinstance(info["dirty"], bool)
+
+
+def test_machine_names_the_cpu_and_its_widest_vector_extension(tmp_path):
+    """What a result file says of the machine: the first processor's model, vendor, family and
+    model number, and the widest x86 vector extension of its flags (XLA's CPU kernels target
+    it); the architecture where there is no /proc/cpuinfo."""
+    first = [
+        "processor\t: 0",
+        "vendor_id\t: AuthenticAMD",
+        "cpu family\t: 25",
+        "model\t\t: 17",
+        "model name\t: AMD EPYC 9R14",
+        "flags\t\t: fpu sse4_2 avx avx2 avx512f",
+    ]
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("\n".join(first) + "\n\nprocessor\t: 1\nmodel name\t: other\n")
+    m = provenance.machine(str(cpuinfo))
+    assert m["cpu"] == "AMD EPYC 9R14 (AuthenticAMD family 25 model 17)"
+    assert m["simd"] == "avx512f" and m["cores"] == os.cpu_count()
+    intel = tmp_path / "intel"
+    intel.write_text("model name\t: Xeon\nflags\t\t: fpu sse4_2 avx avx2 fma\n")
+    assert (provenance.machine(str(intel))["cpu"], provenance.machine(str(intel))["simd"]) == (
+        "Xeon",
+        "avx2",
+    )
+    none = provenance.machine(str(tmp_path / "missing"))  # not Linux: the architecture
+    assert none["simd"] == platform.machine() and none["cpu"]
+    assert provenance.provenance()["machine"] == provenance.machine()
+    json.dumps(provenance.provenance())
 
 
 def test_provenance_outside_git(tmp_path, monkeypatch):
