@@ -1,0 +1,171 @@
+"""Does a rerun reproduce a committed result file? Number by number, seed by seed, claim by claim.
+
+    python benchmarks/replication.py docs/results/convergence.json \\
+        --rerun same-commit=benchmarks/results/replication/convergence-medium-528ab04.json \\
+        --name convergence-medium
+
+For each rerun (``LABEL=PATH``, a result JSON of the same experiment, size and seeds): how many of
+the committed file's numbers it equals to the last digit (provenance and wall times left out),
+the keys only one file has, the largest per-seed difference of each method's held-out
+evaluation, and each claim's difference, p-value and verdict in both files. A rerun at the same
+commit that differs is a rerun on another kind of machine (docs/RESULTS.md, "Reproducibility
+across machines"); what a reader can take from it is whether the verdicts stand.
+
+Writes ``benchmarks/results/replication_<name>.json`` and ``.png`` (per-seed held-out values,
+committed against rerun, a panel per rerun and action mode). The reruns' JSON belong under
+``benchmarks/results/replication/`` so that the comparison can be run again from the repo.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import matplotlib.figure
+
+from jaxdt import provenance
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results"
+# what says where or how fast a file was made, not what it found; the config is compared apart
+PROVENANCE = {"commit", "dirty", "versions", "python", "jaxdt", "machine", "config"}
+MODES = ("greedy", "sampled")
+
+
+def flat(tree, path: str = "") -> dict:
+    """{path: leaf} of a JSON tree."""
+    if isinstance(tree, dict):
+        return {k: v for key, x in tree.items() for k, v in flat(x, f"{path}/{key}").items()}
+    if isinstance(tree, list):
+        return {k: v for i, x in enumerate(tree) for k, v in flat(x, f"{path}[{i}]").items()}
+    return {path: tree}
+
+
+def numbers(tree, path: str = "") -> dict[str, float]:
+    """{path: number} of every number in a result file but its config, provenance and wall
+    times."""
+    if isinstance(tree, dict):
+        out = {}
+        for key, value in tree.items():
+            if key not in PROVENANCE and not key.startswith("wall"):
+                out.update(numbers(value, f"{path}/{key}"))
+        return out
+    if isinstance(tree, list):
+        return {k: v for i, x in enumerate(tree) for k, v in numbers(x, f"{path}[{i}]").items()}
+    if isinstance(tree, int | float) and not isinstance(tree, bool):
+        return {path: float(tree)}
+    return {}
+
+
+def per_seed_gap(a: dict, b: dict) -> dict:
+    """{method: {mode: largest |a - b| over seeds of the held-out evaluation}}."""
+    out = {}
+    for method, entry in a.get("methods", {}).items():
+        other = b.get("methods", {}).get(method, {})
+        seeds_a, seeds_b = entry.get("per_seed", {}), other.get("per_seed", {})
+        out[method] = {
+            mode: max(abs(x - y) for x, y in zip(seeds_a[mode], seeds_b[mode], strict=True))
+            for mode in MODES
+            if mode in seeds_a and mode in seeds_b
+        }
+    return out
+
+
+def _claim(c: dict) -> dict:
+    return {k: c[k] for k in ("diff_mean", "diff_ci95", "p_value", "verdict")}
+
+
+def compare(committed: dict, rerun: dict) -> dict:
+    """The comparison of one rerun with the committed file (see the module docstring)."""
+    a, b = numbers(committed), numbers(rerun)
+    shared = sorted(set(a) & set(b))
+    equal = sum(a[k] == b[k] for k in shared)
+    claims = [
+        {"claim": ca["claim"], "committed": _claim(ca), "rerun": _claim(cb)}
+        for ca, cb in zip(committed.get("claims", []), rerun.get("claims", []), strict=True)
+    ]
+    ca, cb = flat(committed.get("config", {})), flat(rerun.get("config", {}))
+    return {
+        "commit": rerun.get("commit"),
+        # a key added with its default (a later commit's new setting) is not another run
+        "config_differences": sorted(k for k in set(ca) | set(cb) if ca.get(k) != cb.get(k)),
+        "machine": rerun.get("machine"),
+        "numbers": len(shared),
+        "equal": equal,
+        "only_committed": sorted(set(a) - set(b)),
+        "only_rerun": sorted(set(b) - set(a)),
+        "per_seed_max_abs_diff": per_seed_gap(committed, rerun),
+        "claims": claims,
+        "same_verdicts": sum(c["committed"]["verdict"] == c["rerun"]["verdict"] for c in claims),
+    }
+
+
+def plot(committed: dict, reruns: dict[str, dict], name: str) -> matplotlib.figure.Figure:
+    """Per-seed held-out values, committed (x) against each rerun (y): on the diagonal is equal."""
+    fig = matplotlib.figure.Figure(figsize=(4.2 * len(MODES), 3.8 * len(reruns)))
+    axes = fig.subplots(len(reruns), len(MODES), squeeze=False)
+    metric = committed.get("eval_metric", "value")
+    for row, (label, rerun) in enumerate(reruns.items()):
+        for col, mode in enumerate(MODES):
+            ax = axes[row][col]
+            lo, hi = float("inf"), float("-inf")
+            for method, entry in committed.get("methods", {}).items():
+                x = entry.get("per_seed", {}).get(mode)
+                y = rerun.get("methods", {}).get(method, {}).get("per_seed", {}).get(mode)
+                if x and y:
+                    ax.scatter(x, y, s=14, label=method)
+                    lo, hi = min(lo, *x, *y), max(hi, *x, *y)
+            if lo < hi:
+                ax.plot([lo, hi], [lo, hi], color="0.6", lw=0.8, ls="--", label="equal")
+            ax.set_xlabel(f"committed: {metric} ({mode})")
+            ax.set_ylabel(f"{label}: {metric} ({mode})")
+            ax.set_title(f"{name}: {label}, {mode}", fontsize=9)
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument(
+        "committed", help="the committed result JSON (e.g. docs/results/convergence.json)"
+    )
+    p.add_argument("--rerun", action="append", required=True, metavar="LABEL=PATH")
+    p.add_argument("--name", required=True, help="names the output files")
+    args = p.parse_args(argv)
+    committed = json.loads(pathlib.Path(args.committed).read_text())
+    reruns = {}
+    for spec in args.rerun:
+        label, sep, path = spec.partition("=")
+        if not sep or not label or not path:
+            p.error(f"--rerun {spec!r}: give LABEL=PATH")
+        reruns[label] = json.loads(pathlib.Path(path).read_text())
+    result = {
+        "command": "python benchmarks/replication.py " + " ".join(argv or sys.argv[1:]),
+        "committed": {"path": args.committed, "commit": committed.get("commit")},
+        "machine_of_this_comparison": provenance.machine(),
+        "reruns": {label: compare(committed, rerun) for label, rerun in reruns.items()},
+    }
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / f"replication_{args.name}.json").write_text(json.dumps(result, indent=1) + "\n")
+    plot(committed, reruns, args.name).savefig(OUT / f"replication_{args.name}.png", dpi=110)
+    for label, r in result["reruns"].items():
+        print(
+            f"{label}: {r['equal']} of {r['numbers']} numbers equal; verdicts "
+            f"{r['same_verdicts']} of {len(r['claims'])} the same; config differences: "
+            f"{r['config_differences']}; keys only in the rerun: {r['only_rerun']}"
+        )
+        for c in r["claims"]:
+            a, b = c["committed"], c["rerun"]
+            print(
+                f"  {c['claim']}: {a['diff_mean']:+.3f} ± {a['diff_ci95']:.3f} "
+                f"(p {a['p_value']:.3g}, {a['verdict']}) -> {b['diff_mean']:+.3f} ± "
+                f"{b['diff_ci95']:.3f} (p {b['p_value']:.3g}, {b['verdict']})"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""benchmarks/replication.py: a rerun against a committed result file, number by number, seed by
+seed and claim by claim (what docs/RESULTS.md's "Reproducibility across machines" is read from)."""
+
+import copy
+import json
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import replication  # noqa: E402
+
+RESULT = {
+    "commit": "a" * 40,
+    "machine": {"cpu": "one"},
+    "wall_s": 10.0,
+    "config": {"rounds": 5, "ppo": {"hidden_sizes": [128, 128]}},
+    "methods": {
+        "dt-rppo": {
+            "eval": {"greedy": {"mean": 1.0, "ci95": 0.2}},
+            "per_seed": {"seeds": [0, 1], "greedy": [0.9, 1.1], "sampled": [0.8, 1.2]},
+        },
+        "ideal-ppo": {"per_seed": {"seeds": [0, 1], "greedy": [0.1, 0.2], "sampled": [0.3, 0.4]}},
+    },
+    "claims": [
+        {"claim": "c", "diff_mean": 0.5, "diff_ci95": 0.3, "p_value": 0.01, "verdict": "reproduced"}
+    ],
+}
+
+
+def test_an_identical_rerun_on_another_machine_equals_every_number():
+    rerun = copy.deepcopy(RESULT) | {"commit": "b" * 40, "machine": {"cpu": "two"}, "wall_s": 99}
+    r = replication.compare(RESULT, rerun)
+    # config (2 numbers), provenance and wall times are not counted; seeds are
+    assert r["numbers"] == r["equal"] == 17 and r["config_differences"] == []
+    assert r["same_verdicts"] == 1 and r["machine"] == {"cpu": "two"}
+    assert r["per_seed_max_abs_diff"]["dt-rppo"] == {"greedy": 0.0, "sampled": 0.0}
+
+
+def test_a_rerun_that_moved_is_counted_seed_by_seed_and_claim_by_claim(tmp_path, monkeypatch):
+    rerun = copy.deepcopy(RESULT)
+    rerun["methods"]["dt-rppo"]["per_seed"]["greedy"] = [0.9, 1.6]
+    rerun["claims"][0] |= {"diff_mean": 0.1, "p_value": 0.4, "verdict": "undecided"}
+    rerun["config"]["association"] = "per_gu"  # a later commit's new key, at its default
+    r = replication.compare(RESULT, rerun)
+    assert r["equal"] == r["numbers"] - 3 and r["config_differences"] == ["/association"]
+    assert abs(r["per_seed_max_abs_diff"]["dt-rppo"]["greedy"] - 0.5) < 1e-12
+    assert r["per_seed_max_abs_diff"]["ideal-ppo"] == {"greedy": 0.0, "sampled": 0.0}
+    assert r["same_verdicts"] == 0 and r["claims"][0]["rerun"]["verdict"] == "undecided"
+    # the script: its JSON and figure, from files
+    monkeypatch.setattr(replication, "OUT", tmp_path)
+    (tmp_path / "a.json").write_text(json.dumps(RESULT))
+    (tmp_path / "b.json").write_text(json.dumps(rerun))
+    argv = [str(tmp_path / "a.json"), "--rerun", f"moved={tmp_path / 'b.json'}", "--name", "t"]
+    assert replication.main(argv) == 0
+    out = json.loads((tmp_path / "replication_t.json").read_text())
+    assert out["reruns"]["moved"] == json.loads(json.dumps(r))
+    assert (tmp_path / "replication_t.png").stat().st_size > 0
