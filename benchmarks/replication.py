@@ -11,8 +11,9 @@ evaluation, and each claim's difference, p-value and verdict in both files. A re
 commit that differs is a rerun on another kind of machine (docs/RESULTS.md, "Reproducibility
 across machines"); what a reader can take from it is whether the verdicts stand.
 
-Writes ``benchmarks/results/replication_<name>.json`` and ``.png`` (per-seed held-out values,
-committed against rerun, a panel per rerun and action mode). The reruns' JSON belong under
+Writes ``benchmarks/results/replication_<name>.json`` and ``.png`` (a row per rerun: per-seed
+held-out values, committed against rerun, a panel per action mode; each claim's difference ± CI
+in both files). The reruns' JSON belong under
 ``benchmarks/results/replication/`` so that the comparison can be run again from the repo.
 """
 
@@ -102,28 +103,70 @@ def compare(committed: dict, rerun: dict) -> dict:
     }
 
 
-def plot(committed: dict, reruns: dict[str, dict], name: str) -> matplotlib.figure.Figure:
-    """Per-seed held-out values, committed (x) against each rerun (y): on the diagonal is equal."""
-    fig = matplotlib.figure.Figure(figsize=(4.2 * len(MODES), 3.8 * len(reruns)))
-    axes = fig.subplots(len(reruns), len(MODES), squeeze=False)
+def _modes(result: dict) -> list[str]:
+    """The action modes with per-seed held-out values in ``result`` (none in, e.g., the twin's)."""
+    seeds = [m.get("per_seed", {}) for m in result.get("methods", {}).values()]
+    return [mode for mode in MODES if any(mode in p for p in seeds)]
+
+
+def _scatter(ax, committed: dict, rerun: dict, mode: str, label: str, name: str) -> None:
+    lo, hi = float("inf"), float("-inf")
+    for method, entry in committed.get("methods", {}).items():
+        x = entry.get("per_seed", {}).get(mode)
+        y = rerun.get("methods", {}).get(method, {}).get("per_seed", {}).get(mode)
+        if x and y:
+            ax.scatter(x, y, s=14, label=method)
+            lo, hi = min(lo, *x, *y), max(hi, *x, *y)
+    ax.plot([lo, hi], [lo, hi], color="0.6", lw=0.8, ls="--", label="equal")
     metric = committed.get("eval_metric", "value")
+    ax.set_xlabel(f"committed: {metric} ({mode})")
+    ax.set_ylabel(f"{label}: {metric} ({mode})")
+    ax.set_title(f"{name}: {label}, per seed, {mode}", fontsize=9)
+    ax.legend(fontsize=7)
+
+
+def _short(claim: str, width: int = 46) -> str:
+    """A claim's name cut to ``width`` characters, keeping its end (the mode in parentheses)."""
+    return claim if len(claim) <= width else claim[: width - 15] + "…" + claim[-14:]
+
+
+def _claims(ax, committed: dict, rerun: dict, label: str, name: str) -> None:
+    """Each claim's paired difference ± 95% CI in both files, in units of the committed CI's
+    half-width (claims differ in units: Mbit/slot, reward, interactions, dB), so that zero is no
+    effect and ±1 the committed CI's reach."""
+    rows = list(zip(committed.get("claims", []), rerun.get("claims", []), strict=True))
+    for i, (ca, cb) in enumerate(rows):
+        unit = ca["diff_ci95"] or 1.0
+        for c, dy, color, who in (
+            (ca, 0.15, "tab:blue", "committed"),
+            (cb, -0.15, "tab:orange", label),
+        ):
+            ax.errorbar(
+                c["diff_mean"] / unit, -i + dy, xerr=c["diff_ci95"] / unit, fmt="o", ms=4,
+                capsize=2, color=color, label=who if i == 0 else None,
+            )  # fmt: skip
+    ax.axvline(0.0, color="0.6", lw=0.8, ls="--")
+    ax.set_yticks(
+        [-i for i in range(len(rows))], [_short(ca["claim"]) for ca, _ in rows], fontsize=6
+    )
+    ax.set_xlabel("paired difference ± 95% CI / the committed CI half-width")
+    ax.set_title(f"{name}: {label}, claims", fontsize=9)
+    ax.legend(fontsize=7)
+
+
+def plot(committed: dict, reruns: dict[str, dict], name: str) -> matplotlib.figure.Figure:
+    """A row per rerun: per-seed held-out values, committed (x) against the rerun (y), a panel
+    per action mode (on the diagonal is equal), and every claim's difference in both files."""
+    modes = _modes(committed)
+    fig = matplotlib.figure.Figure(
+        figsize=(4.2 * len(modes) + 6.5, 3.8 * len(reruns)), layout="constrained"
+    )
+    ratios = [1.0] * len(modes) + [1.5]
+    axes = fig.subplots(len(reruns), len(modes) + 1, squeeze=False, width_ratios=ratios)
     for row, (label, rerun) in enumerate(reruns.items()):
-        for col, mode in enumerate(MODES):
-            ax = axes[row][col]
-            lo, hi = float("inf"), float("-inf")
-            for method, entry in committed.get("methods", {}).items():
-                x = entry.get("per_seed", {}).get(mode)
-                y = rerun.get("methods", {}).get(method, {}).get("per_seed", {}).get(mode)
-                if x and y:
-                    ax.scatter(x, y, s=14, label=method)
-                    lo, hi = min(lo, *x, *y), max(hi, *x, *y)
-            if lo < hi:
-                ax.plot([lo, hi], [lo, hi], color="0.6", lw=0.8, ls="--", label="equal")
-            ax.set_xlabel(f"committed: {metric} ({mode})")
-            ax.set_ylabel(f"{label}: {metric} ({mode})")
-            ax.set_title(f"{name}: {label}, {mode}", fontsize=9)
-            ax.legend(fontsize=7)
-    fig.tight_layout()
+        for col, mode in enumerate(modes):
+            _scatter(axes[row][col], committed, rerun, mode, label, name)
+        _claims(axes[row][-1], committed, rerun, label, name)
     return fig
 
 

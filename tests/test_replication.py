@@ -56,3 +56,15 @@ def test_a_rerun_that_moved_is_counted_seed_by_seed_and_claim_by_claim(tmp_path,
     out = json.loads((tmp_path / "replication_t.json").read_text())
     assert out["reruns"]["moved"] == json.loads(json.dumps(r))
     assert (tmp_path / "replication_t.png").stat().st_size > 0
+
+
+def test_a_file_without_per_seed_evaluations_is_compared_by_its_claims(tmp_path, monkeypatch):
+    """The twin experiment's file has claims and per-round errors but no held-out evaluations:
+    its figure is the claims panel alone."""
+    twin = {k: v for k, v in RESULT.items() if k != "methods"} | {"errors": [[1.0, 2.0]]}
+    moved = copy.deepcopy(twin) | {"errors": [[1.0, 2.5]]}
+    r = replication.compare(twin, moved)
+    assert (r["numbers"], r["equal"], r["per_seed_max_abs_diff"]) == (5, 4, {})
+    assert replication._modes(twin) == []
+    fig = replication.plot(twin, {"moved": moved}, "twin")
+    assert len(fig.axes) == 1 and fig.axes[0].get_title() == "twin: moved, claims"
