@@ -1,7 +1,7 @@
 """Does a rerun reproduce a committed result file? Number by number, seed by seed, claim by claim.
 
     python benchmarks/replication.py docs/results/convergence.json \\
-        --rerun same-commit=benchmarks/results/replication/convergence-medium-528ab04.json \\
+        --rerun 528ab04-zen5=benchmarks/results/replication/convergence-medium-528ab04-zen5.json \\
         --name convergence-medium
 
 For each rerun (``LABEL=PATH``, a result JSON of the same experiment, size and seeds): how many of
@@ -35,29 +35,29 @@ PROVENANCE = {"commit", "dirty", "versions", "python", "jaxdt", "machine", "conf
 MODES = ("greedy", "sampled")
 
 
-def flat(tree, path: str = "") -> dict:
-    """{path: leaf} of a JSON tree."""
+def flat(tree, path: str = "", skip=lambda key: False) -> dict:
+    """{path: leaf} of a JSON tree, leaving out the subtrees under keys for which ``skip``."""
     if isinstance(tree, dict):
-        return {k: v for key, x in tree.items() for k, v in flat(x, f"{path}/{key}").items()}
+        return {
+            k: v
+            for key, x in tree.items()
+            if not skip(key)
+            for k, v in flat(x, f"{path}/{key}", skip).items()
+        }
     if isinstance(tree, list):
-        return {k: v for i, x in enumerate(tree) for k, v in flat(x, f"{path}[{i}]").items()}
+        return {k: v for i, x in enumerate(tree) for k, v in flat(x, f"{path}[{i}]", skip).items()}
     return {path: tree}
 
 
-def numbers(tree, path: str = "") -> dict[str, float]:
+def numbers(tree) -> dict[str, float]:
     """{path: number} of every number in a result file but its config, provenance and wall
     times."""
-    if isinstance(tree, dict):
-        out = {}
-        for key, value in tree.items():
-            if key not in PROVENANCE and not key.startswith("wall"):
-                out.update(numbers(value, f"{path}/{key}"))
-        return out
-    if isinstance(tree, list):
-        return {k: v for i, x in enumerate(tree) for k, v in numbers(x, f"{path}[{i}]").items()}
-    if isinstance(tree, int | float) and not isinstance(tree, bool):
-        return {path: float(tree)}
-    return {}
+    leaves = flat(tree, skip=lambda key: key in PROVENANCE or key.startswith("wall"))
+    return {
+        k: float(v)
+        for k, v in leaves.items()
+        if isinstance(v, int | float) and not isinstance(v, bool)
+    }
 
 
 def per_seed_gap(a: dict, b: dict) -> dict:

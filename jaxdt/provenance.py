@@ -138,17 +138,19 @@ def machine(cpuinfo: str = "/proc/cpuinfo") -> dict[str, Any]:
     """``{"cpu", "simd", "cores", "platform", "xla_flags"}`` of this machine.
 
     A trained run's per-seed numbers are reproducible on one kind of machine only: float
-    rounding differs between CPUs (their vector width in XLA's kernels, their BLAS/LAPACK
-    kernels) and training amplifies it (docs/RESULTS.md, "Reproducibility across machines"),
-    so a result file says which CPU produced it. ``simd``: the widest x86 vector extension of
-    the CPU (``_SIMD``), or the architecture (``platform.machine()``) on another kind of CPU.
+    rounding differs between CPUs (in the kernels that libraries such as XLA's matrix-product
+    backend pick at run time for the CPU) and training amplifies it (docs/RESULTS.md,
+    "Reproducibility across machines"), so a result file says which CPU produced it.
+    ``simd``: the widest x86 vector extension of the CPU (``_SIMD``), or the architecture
+    (``platform.machine()``) on another kind of CPU.
     """
     info = _cpuinfo(cpuinfo)
     flags = set(info.get("flags", "").split())
     simd = next((f for f in _SIMD if f in flags), None)
     name = info.get("model name") or platform.processor() or platform.machine()
     if "cpu family" in info:  # a VM's model name can be generic; the family names the generation
-        name += f" ({info.get('vendor_id', '?')} family {info['cpu family']} model {info.get('model', '?')})"
+        vendor, model = info.get("vendor_id", "?"), info.get("model", "?")
+        name += f" ({vendor} family {info['cpu family']} model {model})"
     return {
         "cpu": name,
         "simd": simd or platform.machine(),
