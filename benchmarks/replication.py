@@ -7,7 +7,9 @@
 For each rerun (``LABEL=PATH``, a result JSON of the same experiment, size and seeds): how many of
 the committed file's numbers it equals to the last digit (provenance and wall times left out),
 the keys only one file has, the largest per-seed difference of each method's held-out
-evaluation, and each claim's difference, p-value and verdict in both files. A rerun at the same
+evaluation, and each claim's difference, p-value and verdict in both files; for a file that
+states no claims (the Stackelberg runs), each paired gain and whether its 95% CI excludes zero
+(up, down or undecided) in both. A rerun at the same
 commit that differs is a rerun on another kind of machine (docs/RESULTS.md, "Reproducibility
 across machines"); what a reader can take from it is whether the verdicts stand.
 
@@ -78,6 +80,20 @@ def _claim(c: dict) -> dict:
     return {k: c[k] for k in ("diff_mean", "diff_ci95", "p_value", "verdict")}
 
 
+def gains(result: dict) -> dict[str, dict]:
+    """{path: {mean, ci95, sign}} of every paired gain (a ``gain`` key holding a mean and a 95%
+    CI half-width): the Stackelberg files decide nothing as claims, only phase by phase whether
+    a side gained. sign: +1 or -1 where the CI excludes zero, 0 where it is undecided."""
+    leaves = flat(result)
+    out = {}
+    for key, mean in leaves.items():
+        if key.endswith("/gain/mean") and f"{key[:-5]}/ci95" in leaves:
+            ci = leaves[f"{key[:-5]}/ci95"]
+            sign = 1 if mean - ci > 0 else -1 if mean + ci < 0 else 0
+            out[key[: -len("/gain/mean")]] = {"mean": mean, "ci95": ci, "sign": sign}
+    return out
+
+
 def compare(committed: dict, rerun: dict) -> dict:
     """The comparison of one rerun with the committed file (see the module docstring)."""
     a, b = numbers(committed), numbers(rerun)
@@ -87,6 +103,8 @@ def compare(committed: dict, rerun: dict) -> dict:
         {"claim": ca["claim"], "committed": _claim(ca), "rerun": _claim(cb)}
         for ca, cb in zip(committed.get("claims", []), rerun.get("claims", []), strict=True)
     ]
+    ga, gb = gains(committed), gains(rerun)
+    phase_gains = [{"gain": k, "committed": ga[k], "rerun": gb[k]} for k in ga if k in gb]
     ca, cb = flat(committed.get("config", {})), flat(rerun.get("config", {}))
     return {
         "commit": rerun.get("commit"),
@@ -100,6 +118,8 @@ def compare(committed: dict, rerun: dict) -> dict:
         "per_seed_max_abs_diff": per_seed_gap(committed, rerun),
         "claims": claims,
         "same_verdicts": sum(c["committed"]["verdict"] == c["rerun"]["verdict"] for c in claims),
+        "gains": phase_gains,
+        "same_gain_signs": sum(g["committed"]["sign"] == g["rerun"]["sign"] for g in phase_gains),
     }
 
 
@@ -130,27 +150,42 @@ def _short(claim: str, width: int = 46) -> str:
     return claim if len(claim) <= width else claim[: width - 15] + "…" + claim[-14:]
 
 
+def _rows(committed: dict, rerun: dict) -> list[tuple[str, tuple, tuple]]:
+    """What the last panel shows: each claim's paired difference, or, for a file without claims
+    (the Stackelberg runs), each paired gain; as (name, (mean, ci95) committed, ... rerun)."""
+    if committed.get("claims"):
+        pairs = zip(committed["claims"], rerun.get("claims", []), strict=True)
+        return [
+            (ca["claim"], (ca["diff_mean"], ca["diff_ci95"]), (cb["diff_mean"], cb["diff_ci95"]))
+            for ca, cb in pairs
+        ]
+    return [
+        (g["gain"].strip("/"), (g["committed"]["mean"], g["committed"]["ci95"]),
+         (g["rerun"]["mean"], g["rerun"]["ci95"]))
+        for g in compare(committed, rerun)["gains"]
+    ]  # fmt: skip
+
+
 def _claims(ax, committed: dict, rerun: dict, label: str, name: str) -> None:
-    """Each claim's paired difference ± 95% CI in both files, in units of the committed CI's
-    half-width (claims differ in units: Mbit/slot, reward, interactions, dB), so that zero is no
-    effect and ±1 the committed CI's reach."""
-    rows = list(zip(committed.get("claims", []), rerun.get("claims", []), strict=True))
-    for i, (ca, cb) in enumerate(rows):
-        unit = ca["diff_ci95"] or 1.0
-        for c, dy, color, who in (
+    """Each claim's paired difference (or each gain) ± 95% CI in both files, in units of the
+    committed CI's half-width (claims differ in units: Mbit/slot, reward, interactions, dB), so
+    that zero is no effect and ±1 the committed CI's reach."""
+    rows = _rows(committed, rerun)
+    for i, (_, ca, cb) in enumerate(rows):
+        unit = ca[1] or 1.0
+        for (mean, ci), dy, color, who in (
             (ca, 0.15, "tab:blue", "committed"),
             (cb, -0.15, "tab:orange", label),
         ):
             ax.errorbar(
-                c["diff_mean"] / unit, -i + dy, xerr=c["diff_ci95"] / unit, fmt="o", ms=4,
-                capsize=2, color=color, label=who if i == 0 else None,
+                mean / unit, -i + dy, xerr=ci / unit, fmt="o", ms=4, capsize=2, color=color,
+                label=who if i == 0 else None,
             )  # fmt: skip
     ax.axvline(0.0, color="0.6", lw=0.8, ls="--")
-    ax.set_yticks(
-        [-i for i in range(len(rows))], [_short(ca["claim"]) for ca, _ in rows], fontsize=6
-    )
+    ax.set_yticks([-i for i in range(len(rows))], [_short(n) for n, *_ in rows], fontsize=6)
     ax.set_xlabel("paired difference ± 95% CI / the committed CI half-width")
-    ax.set_title(f"{name}: {label}, claims", fontsize=9)
+    kind = "claims" if committed.get("claims") else "gains"
+    ax.set_title(f"{name}: {label}, {kind}", fontsize=9)
     ax.legend(fontsize=7)
 
 
@@ -158,8 +193,10 @@ def plot(committed: dict, reruns: dict[str, dict], name: str) -> matplotlib.figu
     """A row per rerun: per-seed held-out values, committed (x) against the rerun (y), a panel
     per action mode (on the diagonal is equal), and every claim's difference in both files."""
     modes = _modes(committed)
+    # a row of the last panel needs about a sixth of an inch to keep its label legible
+    height = max(3.8, 0.17 * max(len(_rows(committed, r)) for r in reruns.values()))
     fig = matplotlib.figure.Figure(
-        figsize=(4.2 * len(modes) + 6.5, 3.8 * len(reruns)), layout="constrained"
+        figsize=(4.2 * len(modes) + 6.5, height * len(reruns)), layout="constrained"
     )
     ratios = [1.0] * len(modes) + [1.5]
     axes = fig.subplots(len(reruns), len(modes) + 1, squeeze=False, width_ratios=ratios)
@@ -199,6 +236,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{label}: {r['equal']} of {r['numbers']} numbers equal; verdicts "
             f"{r['same_verdicts']} of {len(r['claims'])} the same; config differences: "
             f"{r['config_differences']}; keys only in the rerun: {r['only_rerun']}"
+            + (
+                f"; gains decided alike {r['same_gain_signs']} of {len(r['gains'])}"
+                if r["gains"]
+                else ""
+            )
         )
         for c in r["claims"]:
             a, b = c["committed"], c["rerun"]

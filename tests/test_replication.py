@@ -68,3 +68,33 @@ def test_a_file_without_per_seed_evaluations_is_compared_by_its_claims(tmp_path,
     assert replication._modes(twin) == []
     fig = replication.plot(twin, {"moved": moved}, "twin")
     assert len(fig.axes) == 1 and fig.axes[0].get_title() == "twin: moved, claims"
+
+
+def test_a_file_without_claims_is_compared_gain_by_gain(tmp_path, monkeypatch):
+    """The Stackelberg files state no claims: each phase's paired gain is compared, up, down or
+    undecided by whether its CI excludes zero."""
+    run = {
+        "commit": "a" * 40,
+        "schemes": {
+            "ms": {
+                "phase_gains": [
+                    {"index": 0, "gain": {"mean": 0.5, "ci95": 0.1}},
+                    {"index": 1, "gain": {"mean": -0.05, "ci95": 0.1}},
+                ],
+                "equilibrium": {"leader": {"gain": {"mean": -0.4, "ci95": 0.2}}},
+            }
+        },
+    }
+    moved = copy.deepcopy(run)
+    moved["schemes"]["ms"]["phase_gains"][1]["gain"] = {"mean": 0.3, "ci95": 0.1}  # now up
+    r = replication.compare(run, moved)
+    signs = {g["gain"]: (g["committed"]["sign"], g["rerun"]["sign"]) for g in r["gains"]}
+    assert signs == {
+        "/schemes/ms/phase_gains[0]": (1, 1),
+        "/schemes/ms/phase_gains[1]": (0, 1),
+        "/schemes/ms/equilibrium/leader": (-1, -1),
+    }
+    assert r["same_gain_signs"] == 2 and r["claims"] == [] and r["equal"] == r["numbers"] - 1
+    fig = replication.plot(run, {"moved": moved}, "stackelberg")
+    (ax,) = fig.axes
+    assert ax.get_title() == "stackelberg: moved, gains" and len(ax.get_yticks()) == 3
