@@ -98,3 +98,34 @@ def test_a_file_without_claims_is_compared_gain_by_gain(tmp_path, monkeypatch):
     fig = replication.plot(run, {"moved": moved}, "stackelberg")
     (ax,) = fig.axes
     assert ax.get_title() == "stackelberg: moved, gains" and len(ax.get_yticks()) == 3
+
+
+def test_the_summary_takes_one_rerun_per_committed_file_and_counts_by_seeds(tmp_path):
+    import replication_summary
+
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    for name, seeds in (("a", 16), ("b", 8)):
+        (tmp_path / "docs" / "results" / f"{name}.json").write_text(json.dumps({"seeds": seeds}))
+    moved = copy.deepcopy(RESULT)
+    moved["claims"][0] |= {"p_value": 0.2, "verdict": "undecided"}
+    for name, rerun in (("a", RESULT), ("b", moved)):
+        comparison = {
+            "committed": {"path": f"docs/results/{name}.json"},
+            "reruns": {"x": replication.compare(RESULT, rerun), "y": {}},
+        }
+        (tmp_path / f"replication_{name}.json").write_text(json.dumps(comparison))
+    # a comparison of two reruns is not a committed file's
+    (tmp_path / "replication_c.json").write_text(
+        json.dumps({"committed": {"path": "benchmarks/x.json"}, "reruns": {"x": {}}})
+    )
+    table = replication_summary.rows("x", out=tmp_path, root=tmp_path)
+    assert [(r["experiment"], r["seeds"], r["same_verdicts"]) for r in table] == [
+        ("a", 16, 1),
+        ("b", 8, 0),
+    ]
+    assert table[1]["moved"][0]["rerun"] == {"p_value": 0.2, "verdict": "undecided"}
+    assert replication_summary.by_seeds(table) == {
+        "16": {"claims": 1, "same_verdicts": 1, "moved_near": 0},
+        "8": {"claims": 1, "same_verdicts": 0, "moved_near": 1},  # 0.01 -> 0.2: near the line
+    }
+    assert "| b | 8 | 16 of 17 | 0 of 1 | 0.010 → 0.200 |" in replication_summary.markdown(table)
