@@ -3,7 +3,7 @@ the share that stood depends on the number of seeds.
 
     python benchmarks/replication_summary.py [--label 528ab04-zen5]
 
-Reads the comparisons ``benchmarks/replication.py`` wrote (``benchmarks/results/replication_*.json``)
+Also counts how often a verdict stood by its committed p-value's band. Reads the comparisons ``benchmarks/replication.py`` wrote (``benchmarks/results/replication_*.json``)
 whose committed file is one of ``docs/results/``, takes the rerun called ``--label`` from each,
 and writes ``benchmarks/results/replication_summary.json``; prints the markdown table that
 docs/RESULTS.md ("Reproducibility across machines") carries.
@@ -56,9 +56,31 @@ def rows(label: str, out: pathlib.Path = OUT, root: pathlib.Path = ROOT) -> list
                 "gains": len(r.get("gains", [])),
                 "same_gain_signs": r.get("same_gain_signs", 0),
                 "moved": moved,
+                "committed_p": [
+                    [c["committed"]["p_value"], c["committed"]["verdict"] == c["rerun"]["verdict"]]
+                    for c in r["claims"]
+                ],
             }
         )
     return found
+
+
+# the committed p-value's bands for by_p: how often a verdict stood, by how decided it was
+P_EDGES = (0.001, 0.01, 0.05, 0.15)
+
+
+def by_p(table: list[dict]) -> dict[str, dict]:
+    """{band of the committed p-value: {claims, same_verdicts}} over every claim of ``table``."""
+    names = [f"< {P_EDGES[0]}"]
+    names += [f"{lo}–{hi}" for lo, hi in zip(P_EDGES, P_EDGES[1:], strict=False)]
+    names += [f"≥ {P_EDGES[-1]}"]
+    out = {name: {"claims": 0, "same_verdicts": 0} for name in names}
+    for row in table:
+        for p_value, same in row["committed_p"]:
+            band = names[sum(p_value >= edge for edge in P_EDGES)]
+            out[band]["claims"] += 1
+            out[band]["same_verdicts"] += int(same)
+    return out
 
 
 def by_seeds(table: list[dict]) -> dict[str, dict]:
@@ -114,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         "label": args.label,
         "experiments": table,
         "by_seeds": by_seeds(table),
+        "by_committed_p": by_p(table),
     }
     (OUT / "replication_summary.json").write_text(json.dumps(result, indent=1) + "\n")
     print(markdown(table))
@@ -122,6 +145,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{seeds} seeds: {entry['same_verdicts']} of {entry['claims']} verdicts the same; "
             f"of those that moved, {entry['moved_near']} had p in {NEAR} in either file"
         )
+    bands = ", ".join(
+        f"{band}: {e['same_verdicts']} of {e['claims']}"
+        for band, e in result["by_committed_p"].items()
+    )
+    print(f"verdicts the same, by the committed p-value: {bands}")
     return 0
 
 

@@ -129,3 +129,7 @@ def test_the_summary_takes_one_rerun_per_committed_file_and_counts_by_seeds(tmp_
         "8": {"claims": 1, "same_verdicts": 0, "moved_near": 1},  # 0.01 -> 0.2: near the line
     }
     assert "| b | 8 | 16 of 17 | 0 of 1 | 0.010 → 0.200 |" in replication_summary.markdown(table)
+    # both committed claims had p = 0.01: the band from 0.01 to 0.05, one of two stood
+    bands = replication_summary.by_p(table)
+    assert bands["0.01–0.05"] == {"claims": 2, "same_verdicts": 1}
+    assert sum(b["claims"] for b in bands.values()) == 2
