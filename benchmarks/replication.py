@@ -87,11 +87,18 @@ def gains(result: dict) -> dict[str, dict]:
     leaves = flat(result)
     out = {}
     for key, mean in leaves.items():
-        if key.endswith("/gain/mean") and f"{key[:-5]}/ci95" in leaves:
-            ci = leaves[f"{key[:-5]}/ci95"]
+        path = key.removesuffix("/gain/mean")
+        if path != key and f"{path}/gain/ci95" in leaves:
+            ci = leaves[f"{path}/gain/ci95"]
             sign = 1 if mean - ci > 0 else -1 if mean + ci < 0 else 0
-            out[key[: -len("/gain/mean")]] = {"mean": mean, "ci95": ci, "sign": sign}
+            out[path] = {"mean": mean, "ci95": ci, "sign": sign}
     return out
+
+
+def paired_gains(committed: dict, rerun: dict) -> list[dict]:
+    """[{gain: path, committed: ..., rerun: ...}] of the gains both files hold."""
+    ga, gb = gains(committed), gains(rerun)
+    return [{"gain": k, "committed": ga[k], "rerun": gb[k]} for k in ga if k in gb]
 
 
 def compare(committed: dict, rerun: dict) -> dict:
@@ -103,8 +110,7 @@ def compare(committed: dict, rerun: dict) -> dict:
         {"claim": ca["claim"], "committed": _claim(ca), "rerun": _claim(cb)}
         for ca, cb in zip(committed.get("claims", []), rerun.get("claims", []), strict=True)
     ]
-    ga, gb = gains(committed), gains(rerun)
-    phase_gains = [{"gain": k, "committed": ga[k], "rerun": gb[k]} for k in ga if k in gb]
+    phase_gains = paired_gains(committed, rerun)
     ca, cb = flat(committed.get("config", {})), flat(rerun.get("config", {}))
     return {
         "commit": rerun.get("commit"),
@@ -162,15 +168,14 @@ def _rows(committed: dict, rerun: dict) -> list[tuple[str, tuple, tuple]]:
     return [
         (g["gain"].strip("/"), (g["committed"]["mean"], g["committed"]["ci95"]),
          (g["rerun"]["mean"], g["rerun"]["ci95"]))
-        for g in compare(committed, rerun)["gains"]
+        for g in paired_gains(committed, rerun)
     ]  # fmt: skip
 
 
-def _claims(ax, committed: dict, rerun: dict, label: str, name: str) -> None:
+def _claims(ax, rows: list[tuple[str, tuple, tuple]], kind: str, label: str, name: str) -> None:
     """Each claim's paired difference (or each gain) ± 95% CI in both files, in units of the
     committed CI's half-width (claims differ in units: Mbit/slot, reward, interactions, dB), so
     that zero is no effect and ±1 the committed CI's reach."""
-    rows = _rows(committed, rerun)
     for i, (_, ca, cb) in enumerate(rows):
         unit = ca[1] or 1.0
         for (mean, ci), dy, color, who in (
@@ -184,7 +189,6 @@ def _claims(ax, committed: dict, rerun: dict, label: str, name: str) -> None:
     ax.axvline(0.0, color="0.6", lw=0.8, ls="--")
     ax.set_yticks([-i for i in range(len(rows))], [_short(n) for n, *_ in rows], fontsize=6)
     ax.set_xlabel("paired difference ± 95% CI / the committed CI half-width")
-    kind = "claims" if committed.get("claims") else "gains"
     ax.set_title(f"{name}: {label}, {kind}", fontsize=9)
     ax.legend(fontsize=7)
 
@@ -193,8 +197,10 @@ def plot(committed: dict, reruns: dict[str, dict], name: str) -> matplotlib.figu
     """A row per rerun: per-seed held-out values, committed (x) against the rerun (y), a panel
     per action mode (on the diagonal is equal), and every claim's difference in both files."""
     modes = _modes(committed)
+    rows = {label: _rows(committed, rerun) for label, rerun in reruns.items()}
+    kind = "claims" if committed.get("claims") else "gains"
     # a row of the last panel needs about a sixth of an inch to keep its label legible
-    height = max(3.8, 0.17 * max(len(_rows(committed, r)) for r in reruns.values()))
+    height = max(3.8, 0.17 * max(len(r) for r in rows.values()))
     fig = matplotlib.figure.Figure(
         figsize=(4.2 * len(modes) + 6.5, height * len(reruns)), layout="constrained"
     )
@@ -203,7 +209,7 @@ def plot(committed: dict, reruns: dict[str, dict], name: str) -> matplotlib.figu
     for row, (label, rerun) in enumerate(reruns.items()):
         for col, mode in enumerate(modes):
             _scatter(axes[row][col], committed, rerun, mode, label, name)
-        _claims(axes[row][-1], committed, rerun, label, name)
+        _claims(axes[row][-1], rows[label], kind, label, name)
     return fig
 
 

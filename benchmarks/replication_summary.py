@@ -3,15 +3,17 @@ the share that stood depends on the number of seeds.
 
     python benchmarks/replication_summary.py [--label 528ab04-zen5]
 
-Also counts how often a verdict stood by its committed p-value's band. Reads the comparisons ``benchmarks/replication.py`` wrote (``benchmarks/results/replication_*.json``)
-whose committed file is one of ``docs/results/``, takes the rerun called ``--label`` from each,
-and writes ``benchmarks/results/replication_summary.json``; prints the markdown table that
-docs/RESULTS.md ("Reproducibility across machines") carries.
+Reads the comparisons ``benchmarks/replication.py`` wrote
+(``benchmarks/results/replication_*.json``) whose committed file is one of ``docs/results/``,
+takes the rerun called ``--label`` from each, counts the verdicts that stood by seeds and by the
+committed p-value's band, writes ``benchmarks/results/replication_summary.json`` and prints the
+markdown table that docs/RESULTS.md ("Reproducibility across machines") carries.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import pathlib
 import sys
@@ -72,7 +74,7 @@ P_EDGES = (0.001, 0.01, 0.05, 0.15)
 def by_p(table: list[dict]) -> dict[str, dict]:
     """{band of the committed p-value: {claims, same_verdicts}} over every claim of ``table``."""
     names = [f"< {P_EDGES[0]}"]
-    names += [f"{lo}–{hi}" for lo, hi in zip(P_EDGES, P_EDGES[1:], strict=False)]
+    names += [f"{lo}–{hi}" for lo, hi in itertools.pairwise(P_EDGES)]
     names += [f"≥ {P_EDGES[-1]}"]
     out = {name: {"claims": 0, "same_verdicts": 0} for name in names}
     for row in table:

@@ -70,7 +70,7 @@ def test_a_file_without_per_seed_evaluations_is_compared_by_its_claims(tmp_path,
     assert len(fig.axes) == 1 and fig.axes[0].get_title() == "twin: moved, claims"
 
 
-def test_a_file_without_claims_is_compared_gain_by_gain(tmp_path, monkeypatch):
+def test_a_file_without_claims_is_compared_gain_by_gain():
     """The Stackelberg files state no claims: each phase's paired gain is compared, up, down or
     undecided by whether its CI excludes zero."""
     run = {
